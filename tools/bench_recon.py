@@ -45,6 +45,7 @@ from eval_fern import DEFAULT_DATA, resize_view  # noqa: E402
 
 from growsplat.cloud import Cloud  # noqa: E402
 from growsplat.io.atomic import write_json, write_text  # noqa: E402
+from growsplat.io.splat_ply import write_splat_ply  # noqa: E402
 from growsplat.recon.config import ReconConfig  # noqa: E402
 from growsplat.recon.evaluate import Evaluation, composite_reference, view_scores  # noqa: E402
 from growsplat.recon.init import estimate_background, initial_points, scene_extent, splats_from_points  # noqa: E402
@@ -111,8 +112,11 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def run_ours(scene: Scene, device: torch.device) -> dict:
-    """Train with growsplat.recon.train; figures of the held-out views (our rasterizer)."""
+def run_ours(scene: Scene, device: torch.device, save: Path | None = None) -> dict:
+    """Train with growsplat.recon.train; figures of the held-out views (our rasterizer).
+
+    ``save``: write the trained splats there (INRIA PLY), e.g. for tools/bench_rasterizer.py --splats.
+    """
     from growsplat.recon.evaluate import evaluate
 
     times: list[tuple[int, float]] = []
@@ -128,6 +132,8 @@ def run_ours(scene: Scene, device: torch.device) -> dict:
     _sync(device)
     total = time.perf_counter() - start
     scores = evaluate(result.splats, scene.test, result.background)
+    if save is not None:
+        write_splat_ply(save, result.splats)
     return {
         "impl": "ours",
         "gaussians": len(result.splats),
@@ -281,6 +287,8 @@ def main(argv=None) -> int:
     parser.add_argument("--no-lighting", action="store_true", help="train ours without the lighting factor")
     parser.add_argument("--no-gsplat", action="store_true", help="ours only (e.g. on CPU)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--save-splats", type=Path, default=None, metavar="DIR",
+                        help="write our trained splats per scene as DIR/<fern|synthetic>.ply")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
 
@@ -300,7 +308,10 @@ def main(argv=None) -> int:
         runs = []
         for scene in scenes:
             for runner in runners:
-                result = {"scene": scene.name, **runner(scene, device)}
+                extra = {}
+                if runner is run_ours and args.save_splats is not None:
+                    extra["save"] = args.save_splats / f"{scene.name.split()[0]}.ply"
+                result = {"scene": scene.name, **runner(scene, device, **extra)}
                 print(json.dumps(result), flush=True)
                 runs.append(result)
     report = {
