@@ -79,7 +79,8 @@ def across_basis(points: np.ndarray, up: np.ndarray) -> np.ndarray:
     return np.stack([e1, np.cross(up, e1), up], axis=1)
 
 
-def stem_axis(points: np.ndarray, up: np.ndarray, fit_slope: bool = True) -> tuple[np.ndarray, np.ndarray, float, float]:
+def stem_axis(points: np.ndarray, up: np.ndarray, fit_slope: bool = True,
+              device: str = "cpu") -> tuple[np.ndarray, np.ndarray, float, float]:
     """(base (3,), axis (3,), size, score) of the stem of a plant whose growth direction is near ``up``.
 
     The stem column is the densest spot of the points projected along ``up`` (the projected point
@@ -96,7 +97,7 @@ def stem_axis(points: np.ndarray, up: np.ndarray, fit_slope: bool = True) -> tup
     size = float(np.linalg.norm(hi - lo))
     cell = size / 40.0
     flat = np.c_[local[:, :2], np.zeros(len(local))]
-    density = np.array([len(n) for n in radius_neighbors(flat, 1.5 * cell)])
+    density = np.array([len(n) for n in radius_neighbors(flat, 1.5 * cell, device=device)])
     centre = local[int(np.argmax(density)), :2]
     column = local[np.linalg.norm(local[:, :2] - centre, axis=1) < 1.5 * cell]
     z0 = np.quantile(column[:, 2], 0.005)
@@ -132,7 +133,7 @@ def stem_axis(points: np.ndarray, up: np.ndarray, fit_slope: bool = True) -> tup
     return basis @ np.array([offset[0], offset[1], z0]), basis @ axis_local, size, stem_length * above
 
 
-def plant_frame(cloud: Cloud, up=(0.0, 0.0, 1.0)) -> PlantFrame:
+def plant_frame(cloud: Cloud, up=(0.0, 0.0, 1.0), device: str = "cpu") -> PlantFrame:
     """The plant frame of a cloud (module doc); ``up``: growth-direction hint (3,) or None.
 
     With a hint (a rig whose conveyor keeps pots upright) the search starts from it, and the frame
@@ -144,15 +145,15 @@ def plant_frame(cloud: Cloud, up=(0.0, 0.0, 1.0)) -> PlantFrame:
     pts = cloud.require_points("plant frame", 10).points
     if up is not None:
         up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
-        base, axis, size, score = stem_axis(pts, up)
+        base, axis, size, score = stem_axis(pts, up, device=device)
         if np.degrees(np.arccos(np.clip(axis @ up, -1.0, 1.0))) > MAX_HINT_DEVIATION_DEG:
-            base, axis, size, score = stem_axis(pts, up, fit_slope=False)
+            base, axis, size, score = stem_axis(pts, up, fit_slope=False, device=device)
         return PlantFrame(base, axis, across_basis(pts, axis)[:, 0], size, score)
     axes = principal_axes(pts)
     candidates = [s * axes[:, i] for i in range(3) for s in (1.0, -1.0)]
-    axis = candidates[int(np.argmax([stem_axis(pts, u)[3] for u in candidates]))]
+    axis = candidates[int(np.argmax([stem_axis(pts, u, device=device)[3] for u in candidates]))]
     for _ in range(REFINE_STEPS):
-        base, new_axis, size, score = stem_axis(pts, axis)
+        base, new_axis, size, score = stem_axis(pts, axis, device=device)
         settled = np.linalg.norm(new_axis - axis) < 1e-9
         axis = new_axis
         if settled:

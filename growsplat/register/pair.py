@@ -69,7 +69,7 @@ def register_pair(newer: Cloud, older: Cloud, config: PairConfig = PairConfig(),
     newer = remove_outliers(newer.require_points("newer cloud", 50), device=device)
     # Everything below runs in each plant's own frame (stem base at the origin, axis +z, yaw
     # reference from the points), so the answer does not depend on how either cloud was placed.
-    C_o, C_n = canonical_frame(older, config), canonical_frame(newer, config)
+    C_o, C_n = canonical_frame(older, config, device), canonical_frame(newer, config, device)
     keep_height = config.level == "conveyor"
     if keep_height:
         # The newer frame's origin at the older base's height: the estimated bases scatter by
@@ -99,10 +99,10 @@ def register_pair(newer: Cloud, older: Cloud, config: PairConfig = PairConfig(),
         coarse.ok, coarse.reason, fine.iterations, coarse.candidates)
 
 
-def canonical_frame(cloud: Cloud, config: PairConfig) -> np.ndarray:
+def canonical_frame(cloud: Cloud, config: PairConfig, device: str = "cpu") -> np.ndarray:
     """T_cloud_plant of the cloud's plant frame (see PairConfig.level)."""
     hint = None if config.coarse.up is None else np.asarray(config.coarse.up, dtype=np.float64)
-    frame = plant_frame(cloud, hint)
+    frame = plant_frame(cloud, hint, device)
     if config.level != "axis":
         frame = PlantFrame(frame.base, hint / np.linalg.norm(hint), across_basis(cloud.points, hint)[:, 0],
                            frame.size, frame.score)

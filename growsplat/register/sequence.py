@@ -59,7 +59,7 @@ class Sequence:
 
 def world_from_first(cloud: Cloud, up=(0.0, 0.0, 1.0), device: str = "cpu") -> np.ndarray:
     """T_W_first: the first day's cloud frame into W (stem base at the origin, growth axis +z)."""
-    return invert_transform(plant_frame(remove_outliers(cloud, device=device), up).T_cloud_plant())
+    return invert_transform(plant_frame(remove_outliers(cloud, device=device), up, device).T_cloud_plant())
 
 
 def register_sequence(clouds: list[Cloud], names: list[str], config: PairConfig = PairConfig(),
