@@ -6,12 +6,17 @@ import pytest
 from growsplat.cloud import Cloud
 from growsplat.geometry import invert_transform, make_transform, rot_z, rotvec_to_rotmat, transform_error
 from growsplat.register.fine import ICPCriteria, icp, icp_batch, kiss_icp, with_normals
+from parity import case, cpu_results
 
-o3d = pytest.importorskip("open3d")
-reg = o3d.pipelines.registration
+
+@pytest.fixture(scope="module")
+def reg():
+    return pytest.importorskip("open3d").pipelines.registration
 
 
 def to_o3d(cloud):
+    import open3d as o3d
+
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud.points))
     if cloud.colors is not None:
         pc.colors = o3d.utility.Vector3dVector(cloud.colors)
@@ -33,7 +38,7 @@ def textured_sheet(rng, n=3000):
     return source, target, T_true
 
 
-def test_point_to_plane_matches_open3d():
+def test_point_to_plane_matches_open3d(reg):
     source, target, T_true = textured_sheet(np.random.default_rng(0))
     init = make_transform(rot_z(0.02), [0.005, 0.0, 0.0])
     ours = icp(source, target, init, 0.05)
@@ -45,7 +50,7 @@ def test_point_to_plane_matches_open3d():
     assert transform_error(ours.T_target_source, T_true)[0] < 0.05
 
 
-def test_robust_point_to_plane_matches_open3d():
+def test_robust_point_to_plane_matches_open3d(reg):
     source, target, _ = textured_sheet(np.random.default_rng(1))
     outliers = np.random.default_rng(2).uniform(-0.1, 1.1, (300, 3))
     source = Cloud(np.r_[source.points, outliers])
@@ -55,7 +60,7 @@ def test_robust_point_to_plane_matches_open3d():
     np.testing.assert_allclose(ours.T_target_source, ref.transformation, atol=1e-5)
 
 
-def test_colored_icp_matches_open3d():
+def test_colored_icp_matches_open3d(reg):
     source, target, _ = textured_sheet(np.random.default_rng(3))
     init = make_transform(rot_z(-0.02), [0.0, 0.004, 0.0])
     ours = icp(source, target, init, 0.04, method="colored")
@@ -106,14 +111,24 @@ def test_kiss_icp_alternative_converges():
     assert rot < 0.3 and t < 0.003 and result.fitness > 0.9
 
 
+@case
+def icp_parity(device: str) -> dict[str, np.ndarray]:
+    source, target, _ = textured_sheet(np.random.default_rng(7), n=20000)
+    out = {}
+    for method in ("point_to_plane", "colored"):
+        result = icp(source, target, np.eye(4), 0.04, method=method, device=device)
+        out[f"{method}_T"], out[f"{method}_fitness"] = result.T_target_source, np.array(result.fitness)
+    return out
+
+
 @pytest.mark.cuda
 def test_cuda_icp_matches_cpu():
-    source, target, _ = textured_sheet(np.random.default_rng(7), n=20000)
+    cpu, gpu = cpu_results("icp_parity"), icp_parity("cuda")
     for method in ("point_to_plane", "colored"):
-        cpu = icp(source, target, np.eye(4), 0.04, method=method, device="cpu")
-        gpu = icp(source, target, np.eye(4), 0.04, method=method, device="cuda")
-        np.testing.assert_allclose(gpu.T_target_source, cpu.T_target_source, atol=1e-9)
-        assert abs(gpu.fitness - cpu.fitness) < 1e-12
+        err = np.abs(gpu[f"{method}_T"] - cpu[f"{method}_T"]).max()
+        print(f"cpu vs cuda {method} ICP: max abs transform difference {err:.2e}")
+        assert err < 1e-9
+        assert abs(gpu[f"{method}_fitness"] - cpu[f"{method}_fitness"]) < 1e-12
 
 
 def test_growth_terms_match_a_dense_reference_and_recover_a_rigid_motion():

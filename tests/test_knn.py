@@ -4,8 +4,10 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from growsplat.register.knn import estimate_normals, knn, radius_neighbors, voxel_downsample
+from growsplat.kernels import knn as knn_kernels
+from growsplat.register.knn import as_points, estimate_normals, knn, radius_neighbors, voxel_downsample
 from growsplat.cloud import Cloud
+from parity import case, cpu_results
 
 
 def random_cloud(rng, n):
@@ -41,6 +43,44 @@ def test_knn_ties_come_in_index_order():
     centre = 2 * 25 + 2 * 5 + 2
     assert index[centre, 0] == centre
     assert list(index[centre, 1:]) == sorted([centre - 25, centre + 25, centre - 5, centre + 5, centre - 1, centre + 1])
+
+
+@pytest.mark.parametrize("k", [1, 7, 16, 40])
+def test_knn_kernels_agree_with_brute_force_on_duplicates(monkeypatch, k):
+    # Exact ties from duplicated points, queries = points (grid order) and other queries (outside
+    # the cloud too, so some rows are re-run at a doubled radius); the per-k register kernel and
+    # the generic kernel give identical rows and in-ball counts.
+    rng = np.random.default_rng(6)
+    pts = random_cloud(rng, 1200)
+    pts[600:800] = pts[:200]
+    pts[900:950] = pts[:50]
+    queries = np.r_[rng.uniform(-1.0, 2.0, (100, 3)), pts[::7]]
+    for qs, radius in [(None, None), (queries, None), (None, 0.05), (queries, 0.05)]:
+        ref_pts = pts if qs is None else qs
+        d2 = ((ref_pts[:, None, :] - pts[None, :, :]) ** 2).sum(axis=2)
+        ref_index = np.argsort(d2, axis=1, kind="stable")[:, :k]  # ties in index order
+        ref_dist = np.sqrt(np.take_along_axis(d2, ref_index, axis=1))
+        rows = []
+        for max_register_k in (0, 64):
+            monkeypatch.setattr(knn_kernels, "MAX_REGISTER_K", max_register_k)
+            wp_pts = as_points(pts)
+            wp_qs = wp_pts if qs is None else as_points(qs)
+            rows.append([a.numpy() for a in knn_kernels.knn(wp_pts, wp_qs, k, radius)])
+        for generic, register in zip(*rows):
+            np.testing.assert_array_equal(generic, register)
+        index, dist2, in_ball = rows[0]
+        if radius is None:
+            np.testing.assert_array_equal(index, ref_index)
+            assert (in_ball >= k).all()
+        else:
+            found = ref_dist < radius
+            np.testing.assert_array_equal(index, np.where(found, ref_index, -1))
+            np.testing.assert_array_equal(in_ball, (d2 < radius**2).sum(axis=1))
+            ref_dist = np.where(found, ref_dist, 1e150)
+        np.testing.assert_allclose(np.sqrt(dist2), ref_dist, rtol=0, atol=1e-12)
+        if radius is None:
+            ckd_dist, _ = cKDTree(pts).query(ref_pts, k)
+            np.testing.assert_allclose(np.sqrt(dist2), ckd_dist.reshape(len(ref_pts), k), rtol=0, atol=1e-12)
 
 
 def test_hybrid_radius_and_k_larger_than_cloud():
@@ -93,15 +133,30 @@ def test_voxel_downsample_means():
     np.testing.assert_allclose(out.colors[order], [[0.5, 0.5, 0], [0, 0, 1.0]])
 
 
+def knn_inputs() -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(5)
+    return random_cloud(rng, 20000), rng.uniform(-0.5, 1.5, (5000, 3))
+
+
+@case
+def knn_parity(device: str) -> dict[str, np.ndarray]:
+    pts, queries = knn_inputs()
+    out = {}
+    for k in (16, 40):  # the per-k register kernel and the generic one
+        out[f"index_{k}"], out[f"dist_{k}"] = knn(pts, k, queries, device=device)
+    out["self_index"], out["self_dist"] = knn(pts, 16, device=device)
+    return out
+
+
 @pytest.mark.cuda
 def test_knn_cuda_matches_cpu():
-    rng = np.random.default_rng(5)
-    pts = random_cloud(rng, 20000)
-    queries = rng.uniform(-0.5, 1.5, (5000, 3))
-    i_cpu, d_cpu = knn(pts, 16, queries, device="cpu")
-    i_gpu, d_gpu = knn(pts, 16, queries, device="cuda")
-    np.testing.assert_array_equal(i_cpu, i_gpu)
-    np.testing.assert_allclose(d_cpu, d_gpu, atol=1e-12)
+    cpu, gpu = cpu_results("knn_parity"), knn_parity("cuda")
+    for key in ("index_16", "index_40", "self_index"):
+        np.testing.assert_array_equal(gpu[key], cpu[key])
+    for key in ("dist_16", "dist_40", "self_dist"):
+        print(f"cpu vs cuda knn {key}: max abs diff {np.abs(gpu[key] - cpu[key]).max():.2e}")
+        np.testing.assert_allclose(gpu[key], cpu[key], atol=1e-12)
+    pts, queries = knn_inputs()
     got = radius_neighbors(pts, 0.03, queries[:500], device="cuda")
     ref = cKDTree(pts).query_ball_point(queries[:500], 0.03)
     for a, b in zip(got, ref):

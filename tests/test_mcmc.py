@@ -16,6 +16,7 @@ from growsplat.raster import rasterize
 from growsplat.recon.config import ReconConfig
 from growsplat.recon.mcmc import MCMCStrategy
 from growsplat.splats import Splats, rgb_to_sh_dc
+from parity import case, cpu_results
 
 
 def paper_scale_factor(opacity: float, n: int) -> tuple[float, float]:
@@ -214,21 +215,26 @@ def test_relocation_approximately_preserves_the_rendered_footprint(opacity, n):
     assert float((relocated.rgb - source.rgb).abs().max()) < 0.05
 
 
-@pytest.mark.cuda
-def test_kernels_agree_between_cpu_and_cuda():
+@case
+def mcmc_parity(device: str) -> dict[str, np.ndarray]:
     g = torch.Generator().manual_seed(0)
     n = 5000
     weights = torch.rand(n, generator=g) * (torch.rand(n, generator=g) > 0.3)
     logit = torch.logit(weights.clamp(0.001, 0.999))
     log_scales = torch.randn(n, 3, generator=g) - 3
     quats = torch.randn(n, 4, generator=g)
-    results = {}
-    for device in ("cpu", "cuda"):
-        samples = kernels.sample_by_weight(weights.to(device), 20_000, seed=9)
-        new_logit, new_log_scales = kernels.relocation_targets(logit.to(device), log_scales.to(device), samples, 51, 0.005)
-        means = torch.zeros(n, 3, device=device)
-        kernels.perturb_means(means, quats.to(device), log_scales.to(device), logit.to(device), 3.0, 0.005, seed=4)
-        results[device] = [t.cpu() for t in (samples, new_logit, new_log_scales, means)]
-    assert torch.equal(results["cpu"][0], results["cuda"][0])  # same counter-based random stream
-    for a, b in zip(results["cpu"][1:], results["cuda"][1:]):
-        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-6)
+    samples = kernels.sample_by_weight(weights.to(device), 20_000, seed=9)
+    new_logit, new_log_scales = kernels.relocation_targets(logit.to(device), log_scales.to(device), samples, 51, 0.005)
+    means = torch.zeros(n, 3, device=device)
+    kernels.perturb_means(means, quats.to(device), log_scales.to(device), logit.to(device), 3.0, 0.005, seed=4)
+    names = ("samples", "logit", "log_scales", "means")
+    return {k: t.cpu().numpy() for k, t in zip(names, (samples, new_logit, new_log_scales, means))}
+
+
+@pytest.mark.cuda
+def test_kernels_agree_between_cpu_and_cuda():
+    cpu, gpu = cpu_results("mcmc_parity"), mcmc_parity("cuda")
+    np.testing.assert_array_equal(gpu["samples"], cpu["samples"])  # same counter-based random stream
+    for k in ("logit", "log_scales", "means"):
+        print(f"cpu vs cuda MCMC {k}: max abs diff {np.abs(gpu[k] - cpu[k]).max():.2e}")
+        torch.testing.assert_close(torch.from_numpy(gpu[k]), torch.from_numpy(cpu[k]), rtol=1e-4, atol=1e-6)
