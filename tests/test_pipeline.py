@@ -22,7 +22,7 @@ from growsplat.pipeline import OutputError, RunConfig, run
 from growsplat.synthetic import generate
 from growsplat.synthetic.dataset import read_ground_truth
 
-# Small enough for two CPU cores: the plant fills a ~40 px crop of 320x256 renders.
+# Small enough for two CPU cores: the plant fills a ~40 px crop of 320x256 renders (~80 px at 640x512).
 SETTINGS = {"recon": {"iterations": 300, "cap_max": 3000}, "orbit": {"frames": 8, "width_px": 96, "height_px": 64}}
 CONFIG = apply_overrides(RunConfig(), SETTINGS)
 FAST_SETTINGS = {"recon": {"iterations": 60}, "orbit": {"frames": 3, "width_px": 32, "height_px": 24}}
@@ -31,13 +31,15 @@ FAST_ARGS = ["--set", "recon.iterations=60", "--set", "recon.cap_max=3000", "--s
              "--set", "orbit.width_px=32", "--set", "orbit.height_px=24"]  # fmt: skip
 
 
-def make_plant(folder: Path, days: int) -> Path:
-    return generate(folder, days, 320, 256, seed=3, device="cpu")
+def make_plant(folder: Path, days: int, width_px: int = 320, height_px: int = 256) -> Path:
+    return generate(folder, days, width_px, height_px, seed=3, device="cpu")
 
 
 @pytest.fixture(scope="module")
 def plant(tmp_path_factory) -> Path:
-    return make_plant(tmp_path_factory.mktemp("plant"), 3)
+    # 640 x 512: at 320 x 256 a pixel is ~2 mm on the plant and the trained clouds register to
+    # 0.6 % of the height, above the registration target; here to 0.1-0.3 %.
+    return make_plant(tmp_path_factory.mktemp("plant"), 3, 640, 512)
 
 
 @pytest.fixture(scope="module")
@@ -76,16 +78,15 @@ def test_every_output_exists_and_opens(plant, finished):
 
 
 def test_registration_and_world_frame_against_ground_truth(plant, finished):
-    """Registration of the trained (96 px, few hundred steps) clouds: measured 0.08-0.14 deg and
-    0.57-0.65 % of the plant height; bounded at 1 deg / 2 %, well below a wrong yaw, a flipped axis
-    or a lost stem base. The accuracy target itself is tested on rig-like clouds in
-    tests/test_registration.py."""
+    """Registration of the trained (640 x 512 px renders, 300 steps, 3000 Gaussians) clouds within
+    the registration target, 0.5 deg and 0.5 % of the plant height (measured 0.22 / 0.26 deg and
+    0.12 / 0.05 %)."""
     out, records = finished
     truth = {d.date: d for d in read_ground_truth(plant)}
     for r in records[1:]:
         T_true = truth[r.registered_to].T_rig_plant @ invert_transform(truth[r.date].T_rig_plant)
         rot_deg, trans_m = transform_error(np.asarray(r.T_prev_k), T_true)
-        assert rot_deg < 1.0 and trans_m < 0.02 * truth[r.date].plant_height_m, (r.date, rot_deg, trans_m)
+        assert rot_deg < 0.5 and trans_m < 0.005 * truth[r.date].plant_height_m, (r.date, rot_deg, trans_m)
     first = truth[records[0].date]
     T_W_0 = np.asarray(records[0].T_W_k)
     # W: origin at the stem base, +z up the stem (the plant frame P of the generator, up to yaw)

@@ -14,8 +14,12 @@ older plant is, roughly, part of the newer one. So:
    onto the NEWER one (each old point should find its surface in the new cloud; the new leaves
    simply have no partner);
 4. scored by coverage: the fraction of older-day points within ``score_radius`` of the newer day.
-   The best distinct candidates go on to a finer ICP and a re-score; a winner whose score is
-   below ``min_score`` fails the registration instead of returning a wrong transform.
+   The best distinct candidates go on to a finer ICP and a re-score. A winner passes when it
+   covers ``min_score`` of the older cloud, or, where fast growth has moved much of the older
+   plant beyond the score radius, when it stands out: at least ``min_margin`` times the runner-up's
+   score and ``min_score / min_margin ** 2`` (measured on trained 3-day-gap seedlings: right
+   answers 0.16-0.49 against runners-up 0.05-0.14). Otherwise the registration fails instead of
+   returning a wrong transform.
 
 All radii and voxel sizes are fractions of the plant size, so millimetre and metre data behave
 the same.
@@ -54,6 +58,7 @@ class CoarseConfig:
     mid_distance: float = 1.0 / 25.0
     score_radius: float = 1.0 / 50.0
     min_score: float = 0.5
+    min_margin: float = 2.5
     keep: int = 4
     distinct_deg: float = 15.0
     use_features: bool = True
@@ -196,9 +201,12 @@ def coarse_register(moving: Cloud, fixed: Cloud, config: CoarseConfig = CoarseCo
         for i in order
     ]
     winner = order[0]
-    ok = bool(final_scores[winner] >= config.min_score and allowed[best[winner]])
+    score = float(final_scores[winner])
+    runner_up = float(final_scores[order[1]]) if len(order) > 1 else 0.0
+    distinct = score >= config.min_margin * runner_up and score >= config.min_score / config.min_margin**2
+    ok = bool((score >= config.min_score or distinct) and allowed[best[winner]])
     reason = "" if ok else (
-        f"best candidate covers {final_scores[winner]:.2f} of the older cloud (needs {config.min_score:.2f}) "
-        "or moves the stem base beyond the temporal bound")
+        f"best candidate covers {score:.2f} of the older cloud (needs {config.min_score:.2f}, or "
+        f"{config.min_margin:g}x the runner-up's {runner_up:.2f}) or moves the stem base beyond the temporal bound")
     return RegistrationResult(back(final[winner]), float(final_scores[winner]), float(refined[winner].inlier_rmse),
                               time.perf_counter() - start, ok, reason, candidates=candidates)
