@@ -25,13 +25,14 @@ def to_o3d(cloud):
     return pc
 
 
-def textured_sheet(rng, n=3000):
-    """A wavy, colour-textured sheet (metres) and a displaced, noisy half-density copy of it."""
+def textured_sheet(rng, n=3000, device="cpu"):
+    """A wavy, colour-textured sheet (metres) and a displaced, noisy half-density copy of it
+    (target normals computed on ``device``)."""
     u = rng.random((n, 2))
     pts = np.c_[u, 0.1 * np.sin(6 * u[:, 0]) * np.cos(5 * u[:, 1])]
     colors = np.stack([0.5 + 0.5 * np.sin(20 * u[:, 0]), 0.5 + 0.5 * np.cos(17 * u[:, 1]),
                        0.5 + 0.3 * np.sin(9 * (u[:, 0] + u[:, 1]))], 1)
-    target = with_normals(Cloud(pts, colors), 0.06)
+    target = with_normals(Cloud(pts, colors), 0.06, device)
     T_true = make_transform(rotvec_to_rotmat([0.03, -0.02, 0.05]), [0.02, -0.01, 0.015])
     src = (pts[::2] - T_true[:3, 3]) @ T_true[:3, :3]
     source = Cloud(src + rng.normal(0, 0.001, src.shape), colors[::2])
@@ -113,7 +114,7 @@ def test_kiss_icp_alternative_converges():
 
 @case
 def icp_parity(device: str) -> dict[str, np.ndarray]:
-    source, target, _ = textured_sheet(np.random.default_rng(7), n=20000)
+    source, target, _ = textured_sheet(np.random.default_rng(7), n=20000, device=device)
     out = {}
     for method in ("point_to_plane", "colored"):
         result = icp(source, target, np.eye(4), 0.04, method=method, device=device)
