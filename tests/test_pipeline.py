@@ -38,7 +38,7 @@ def make_plant(folder: Path, days: int, width_px: int = 320, height_px: int = 25
 @pytest.fixture(scope="module")
 def plant(tmp_path_factory) -> Path:
     # 640 x 512: at 320 x 256 a pixel is ~2 mm on the plant and the trained clouds register to
-    # 0.6 % of the height, above the registration target; here to 0.1-0.3 %.
+    # 0.6 % of the height, above the registration target; here to 0.14-0.27 %.
     return make_plant(tmp_path_factory.mktemp("plant"), 3, 640, 512)
 
 
@@ -80,7 +80,7 @@ def test_every_output_exists_and_opens(plant, finished):
 def test_registration_and_world_frame_against_ground_truth(plant, finished):
     """Registration of the trained (640 x 512 px renders, 300 steps, 3000 Gaussians) clouds within
     the registration target, 0.5 deg and 0.5 % of the plant height (measured 0.22 / 0.26 deg and
-    0.12 / 0.05 %)."""
+    0.27 / 0.14 %)."""
     out, records = finished
     truth = {d.date: d for d in read_ground_truth(plant)}
     for r in records[1:]:
