@@ -16,12 +16,12 @@ from growsplat.cloud import Cloud
 from growsplat.geometry import invert_transform, make_transform, rot_z, rotvec_to_rotmat, transform_error
 from growsplat.io.cloud_io import read_cloud, write_cloud_ply
 from growsplat.register.coarse import CoarseConfig
-from growsplat.register.frame import plant_frame
+from growsplat.register.frame import plant_frame, stem_frame_near
 from growsplat.register.pair import PairConfig, register_pair
 from growsplat.register.sequence import register_sequence, write_transforms
 from growsplat.synthetic import GrowthParams, SyntheticConfig, day_point_cloud, placement, plant_height_m, plant_mesh
 
-CONFIG = PairConfig(coarse=CoarseConfig(use_features=False))
+CONFIG = PairConfig()
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +106,7 @@ def test_align_cli_millimetres_text_and_exit_code_2(days, tmp_path):
     # Millimetre text files with 0..255 colours: the same answer, scaled.
     for path, cloud in ((tmp_path / "new.xyzrgb", newer), (tmp_path / "old.xyzrgb", older)):
         np.savetxt(path, np.c_[cloud.points * 1000.0, np.round(cloud.colors * 255)], fmt="%.4f")
-    out = run_cli("align", tmp_path / "new.xyzrgb", tmp_path / "old.xyzrgb", "--no-features", "--json", tmp_path / "r.json")
+    out = run_cli("align", tmp_path / "new.xyzrgb", tmp_path / "old.xyzrgb", "--json", tmp_path / "r.json")
     assert out.returncode == 0, out.stderr
     T = np.array(json.loads((tmp_path / "r.json").read_text())["transform"])
     T_m = T.copy()
@@ -114,7 +114,7 @@ def test_align_cli_millimetres_text_and_exit_code_2(days, tmp_path):
     rot, t = transform_error(T_m, T_o @ invert_transform(T_n))
     assert rot < 2.0 and t < 0.08 * height
     write_cloud_ply(tmp_path / "blob.ply", Cloud(np.random.default_rng(1).normal(0, 0.05, (2000, 3)) * [1, 0.2, 0.02]))
-    bad = run_cli("align", tmp_path / "blob.ply", tmp_path / "old.xyzrgb", "--no-features")
+    bad = run_cli("align", tmp_path / "blob.ply", tmp_path / "old.xyzrgb")
     assert bad.returncode == 2 and "no candidate passed" in bad.stderr and bad.stdout == ""
 
 
@@ -122,6 +122,33 @@ def test_plant_frame_finds_stem_base(days):
     for cloud, T, height in days:
         frame = plant_frame(cloud)
         assert np.linalg.norm(frame.base - T[:3, 3]) < 0.03 * height + 0.001
+
+
+def test_feature_hypotheses_join_the_search(days):
+    pytest.importorskip("open3d")
+    from growsplat.register.coarse import feature_hypotheses
+
+    (older, T_o, height), (newer, T_n, _) = days[1], days[2]
+    found = feature_hypotheses(older, newer, 0.004, 1000, np.random.default_rng(0))
+    assert len(found) == 2 and all(np.isfinite(T).all() and abs(np.linalg.det(T[:3, :3]) - 1) < 1e-6 for T in found)
+    config = PairConfig(coarse=CoarseConfig(use_features=True))
+    result = register_pair(newer, older, config, rng=np.random.default_rng(0))
+    rot, t = transform_error(result.T_target_source, T_o @ invert_transform(T_n))
+    assert result.ok and rot < 2.0 and t < 0.08 * height
+
+
+def test_stem_frame_near_the_hint_moves_with_the_cloud(days):
+    """A tilted placement moves the hinted frame with the cloud (the single-pass frame would keep
+    the hint's direction, 4 deg off), and the stem base is found. The axis is the stem's to 0.3-2.8
+    deg on days 0, 1 and 3 and follows a petiole on day 2 (11.6 deg): why level "axis" is
+    not the default where the hint is right."""
+    T_move = make_transform(rotvec_to_rotmat([0.05, -0.04, 0.0]) @ rot_z(1.1), [0.02, -0.03, 0.004])
+    for cloud, T, height in days:
+        frame = stem_frame_near(cloud, (0.0, 0.0, 1.0))
+        moved = stem_frame_near(cloud.transformed(T_move), (0.0, 0.0, 1.0))
+        np.testing.assert_allclose(moved.T_cloud_plant(), T_move @ frame.T_cloud_plant(), atol=1e-9)
+        assert np.linalg.norm(frame.base - T[:3, 3]) < 0.03 * height + 0.001
+        assert np.degrees(np.arccos(frame.axis @ T[:3, 2])) < 15.0
 
 
 def test_cloud_io_round_trip(tmp_path):
@@ -151,9 +178,9 @@ def test_yaw_search_is_exhaustive_about_the_axis(days):
 
 @pytest.mark.parametrize("tilt_deg, lift_m, config", [
     (0.0, 0.0, CONFIG),
-    (0.0, 0.004, PairConfig(coarse=CoarseConfig(use_features=False), level="frame")),
-    (0.0, 0.004, PairConfig(coarse=CoarseConfig(use_features=False), level="frame", fine="upright")),
-    (4.0, 0.004, PairConfig(coarse=CoarseConfig(up=None, use_features=False), level="axis", fine="upright")),
+    (0.0, 0.004, PairConfig(level="frame")),
+    (0.0, 0.004, PairConfig(level="frame", fine="upright")),
+    (4.0, 0.004, PairConfig(coarse=CoarseConfig(up=None), level="axis", fine="upright")),
 ])
 def test_answer_does_not_depend_on_where_the_source_stands(days, tilt_deg, lift_m, config):
     # Every step before the optimisation runs in the plants' own frames, so re-placing the source

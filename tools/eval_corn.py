@@ -95,6 +95,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-up", action="store_true",
                     help="no growth-direction hint (CoarseConfig.up None: each plant stood on its fitted axis)")
     ap.add_argument("--no-open3d", action="store_true")
+    ap.add_argument("--features", action="store_true", help="CoarseConfig.use_features (FPFH + RANSAC / FGR hypotheses)")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, required=True)
@@ -106,7 +107,8 @@ def main(argv=None) -> int:
     clouds = {f.stem: read_cloud(f) for f in files}
     names = sorted(clouds)
     rng = np.random.default_rng(args.seed)
-    config = PairConfig(coarse=CoarseConfig(up=None) if args.no_up else CoarseConfig(), fine=args.fine, level=args.level)
+    coarse = CoarseConfig(up=None if args.no_up else (0.0, 0.0, 1.0), use_features=args.features)
+    config = PairConfig(coarse=coarse, fine=args.fine, level=args.level)
     rows = []
     for older, newer in zip(names[:-1], names[1:]):
         target, source = clouds[older], clouds[newer]

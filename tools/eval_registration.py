@@ -20,7 +20,6 @@ import numpy as np
 
 from growsplat.cloud import Cloud
 from growsplat.geometry import invert_transform, transform_error
-from growsplat.register.coarse import CoarseConfig
 from growsplat.register.methods import FINE_METHODS, LEVELLING
 from growsplat.register.pair import PairConfig
 from growsplat.register.sequence import register_sequence
@@ -44,7 +43,7 @@ def synthetic_days(seed: int, days: int, points: int, noise_m: float, outliers: 
 
 def evaluate(seed: int, args: argparse.Namespace) -> dict:
     clouds, poses, heights = synthetic_days(seed, args.days, args.points, args.noise_mm / 1000.0, args.outliers)
-    config = PairConfig(coarse=CoarseConfig(use_features=False), fine=args.fine, level=args.level)
+    config = PairConfig(fine=args.fine, level=args.level)
     start = time.perf_counter()
     seq = register_sequence(clouds, [f"day{d}" for d in range(args.days)], config, device=args.device)
     seconds = time.perf_counter() - start

@@ -23,7 +23,6 @@ def add_parser(subparsers) -> None:
     p.add_argument("source", type=Path, help="cloud to move (.ply, or .xyz/.xyzrgb/.txt text)")
     p.add_argument("target", type=Path, help="reference cloud (the older capture)")
     p.add_argument("--json", type=Path, default=None, help="also write the result JSON here")
-    p.add_argument("--no-features", action="store_true", help="skip the FPFH + RANSAC / FGR hypotheses")
     add_registration_arguments(p, "growth direction in both clouds' frames (default 0 0 1)")
     p.set_defaults(func=run)
 
@@ -46,7 +45,7 @@ def run(args) -> int:
     except CloudFileError as error:
         print(error, file=sys.stderr)
         return 1
-    config = pair_config(args, use_features=not args.no_features)
+    config = pair_config(args)
     try:
         result = register_pair(source, target, config, device, np.random.default_rng(args.seed))
     except EmptyCloudError as error:

@@ -44,6 +44,11 @@ from growsplat.register.result import RegistrationResult
 class CoarseConfig:
     """Knobs of the coarse search; lengths are fractions of the plant size.
 
+    ``use_features``: add Open3D's FPFH + RANSAC and FGR answers to the yaw hypotheses. Off by
+    default: on the synthetic plants they never won (identical answers with and without), on the
+    real maize pairs they made the answer depend on the RANSAC seed (65 % against 100 % of 20
+    re-placements agreeing, BENCHMARKS.md), and without them the answer does not depend on whether
+    Open3D is installed (the GPU machine has none).
     ``fixed_height``: the motion keeps heights along ``up`` (both clouds' frames put the pot at the
     same height), so only yaw and the shift across ``up`` are searched and refined.
     """
@@ -61,7 +66,7 @@ class CoarseConfig:
     min_margin: float = 2.5
     keep: int = 4
     distinct_deg: float = 15.0
-    use_features: bool = True
+    use_features: bool = False
     ransac_iterations: int = 100000
     fixed_height: bool = False
 

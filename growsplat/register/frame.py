@@ -16,10 +16,14 @@ registration built on it returns the same answer however the cloud was placed.
    settles; a hint's axis is taken from one pass (re-running drifts on short stems), and the hint
    itself when that pass strays more than 5 deg from it.
 4. The yaw reference x is the major principal axis of the points across the growth axis.
+
+:func:`stem_frame_near` is the variant for clouds whose hint is only roughly right (a few degrees of
+tilt, stems that lean): its candidates come from the points alone, the hint only picks one.
 """
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,6 +33,12 @@ from growsplat.geometry import make_transform
 from growsplat.register.knn import radius_neighbors
 
 REFINE_STEPS = 4
+# stem_frame_near: the 26 directions of a cube's faces, edges and corners, in the principal basis.
+CUBE_DIRECTIONS = np.array([d for d in itertools.product((-1.0, 0.0, 1.0), repeat=3) if any(d)])
+CUBE_DIRECTIONS /= np.linalg.norm(CUBE_DIRECTIONS, axis=1, keepdims=True)
+NEAR_HINT_REFINE_STEPS = 12
+# A stem tracked over at least half the plant's lower 60 % (stem_axis's score): a real stem.
+GOOD_STEM_SCORE = 0.5
 # A stem axis fitted further than this from the hint has followed a petiole or a leaf seen edge-on
 # (measured on the synthetic seedlings: 13-18 deg); the hint's direction is kept then.
 MAX_HINT_DEVIATION_DEG = 5.0
@@ -152,10 +162,49 @@ def plant_frame(cloud: Cloud, up=(0.0, 0.0, 1.0), device: str = "cpu") -> PlantF
     axes = principal_axes(pts)
     candidates = [s * axes[:, i] for i in range(3) for s in (1.0, -1.0)]
     axis = candidates[int(np.argmax([stem_axis(pts, u, device=device)[3] for u in candidates]))]
-    for _ in range(REFINE_STEPS):
-        base, new_axis, size, score = stem_axis(pts, axis, device=device)
+    return settled_stem(pts, axis, REFINE_STEPS, device)
+
+
+def settled_stem(points: np.ndarray, axis: np.ndarray, steps: int, device: str = "cpu") -> PlantFrame:
+    """The frame of :func:`stem_axis` re-run along its own axis, from ``axis``, until it settles
+    (a fixed point) or ``steps`` runs."""
+    for _ in range(steps):
+        base, new_axis, size, score = stem_axis(points, axis, device=device)
         settled = np.linalg.norm(new_axis - axis) < 1e-9
         axis = new_axis
         if settled:
             break
-    return PlantFrame(base, axis, across_basis(pts, axis)[:, 0], size, score)
+    return PlantFrame(base, axis, across_basis(points, axis)[:, 0], size, score)
+
+
+def stem_frame_near(cloud: Cloud, up, max_deg: float = 40.0, device: str = "cpu") -> PlantFrame:
+    """The plant frame of the best stem near the hint ``up``, from candidates the points alone give.
+
+    Each of the 26 cube directions in the signed principal basis (within 60 deg of ``up``) starts
+    a stem fit that is re-run along its own result until it settles (a fixed point of
+    :func:`stem_axis`). Of the settled axes within ``max_deg`` of ``up``, the one nearest ``up``
+    among those scoring at least ``GOOD_STEM_SCORE`` wins, else the best-scoring one (nearest-angle
+    ties between poor fits would flip with the hint). The candidates move with the cloud, so a few
+    degrees of tilt or a wrong hint change the answer only when they change that choice: on the
+    real maize captures (stems leaning 6-28 deg from the hint) the frame is the same to floating-point
+    precision under re-placements with up to 5 deg of tilt, where the single pass of :func:`plant_frame`
+    inherits the tilt. None within ``max_deg``: plant_frame's answer.
+    """
+    pts = cloud.require_points("plant frame", 10).points
+    up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+    basis = principal_axes(pts)
+    candidates = []
+    for direction in CUBE_DIRECTIONS:
+        start = basis @ direction
+        if start @ up < np.cos(np.radians(60.0)):
+            continue
+        frame = settled_stem(pts, start, NEAR_HINT_REFINE_STEPS, device)
+        angle = float(np.degrees(np.arccos(np.clip(frame.axis @ up, -1.0, 1.0))))
+        if angle <= max_deg:
+            candidates.append((angle, frame))
+    if not candidates:
+        return plant_frame(cloud, up, device)
+    good = [c for c in candidates if c[1].score >= GOOD_STEM_SCORE]
+    if good:
+        return min(good, key=lambda c: c[0])[1]
+    return max(candidates, key=lambda c: c[1].score)[1]

@@ -16,7 +16,7 @@ from growsplat.cloud import Cloud
 from growsplat.geometry import invert_transform
 from growsplat.register.coarse import CoarseConfig, coarse_register
 from growsplat.register.fine import GrowthModel, ICPCriteria, ICPLevel, kiss_icp, multiscale_icp
-from growsplat.register.frame import PlantFrame, across_basis, plant_frame
+from growsplat.register.frame import PlantFrame, across_basis, plant_frame, stem_frame_near
 from growsplat.register.knn import remove_outliers
 from growsplat.register.methods import FINE_METHODS, LEVELLING
 from growsplat.register.result import RegistrationResult
@@ -102,6 +102,8 @@ def register_pair(newer: Cloud, older: Cloud, config: PairConfig = PairConfig(),
 def canonical_frame(cloud: Cloud, config: PairConfig, device: str = "cpu") -> np.ndarray:
     """T_cloud_plant of the cloud's plant frame (see PairConfig.level)."""
     hint = None if config.coarse.up is None else np.asarray(config.coarse.up, dtype=np.float64)
+    if config.level == "axis" and hint is not None:
+        return stem_frame_near(cloud, hint, device=device).T_cloud_plant()
     frame = plant_frame(cloud, hint, device)
     if config.level != "axis":
         frame = PlantFrame(frame.base, hint / np.linalg.norm(hint), across_basis(cloud.points, hint)[:, 0],
