@@ -372,6 +372,20 @@ def knn(points: "wp.array", queries: "wp.array", k: int, radius: float | None = 
         grid = build_grid(points, r, extent)
 
 
+def radius_count(points: "wp.array", queries: "wp.array", radius: float, grid: PointGrid | None = None):
+    """Number of points with d^2 <= radius^2 of each query: (Q + 1,) int32 Warp array, the last entry 0
+    (room for the exclusive scan of :func:`radius_search`). ``grid``: a grid of ``points`` with
+    cell ``radius``, built when not given."""
+    device = queries.device
+    nq = len(queries)
+    counts = wp.zeros(nq + 1, dtype=wp.int32, device=device)
+    if nq and len(points):
+        grid = grid or build_grid(points, radius)
+        wp.launch(radius_count_kernel, dim=nq, inputs=[grid.grid.id, points, queries, float(radius)],
+                  outputs=[counts], device=device)
+    return counts
+
+
 def radius_search(points: "wp.array", queries: "wp.array", radius: float):
     """All points with d^2 <= radius^2 of each query, in CSR form.
 
@@ -380,11 +394,8 @@ def radius_search(points: "wp.array", queries: "wp.array", radius: float):
     """
     device = queries.device
     nq = len(queries)
-    counts = wp.zeros(nq + 1, dtype=wp.int32, device=device)
-    if nq and len(points):
-        grid = build_grid(points, radius)
-        wp.launch(radius_count_kernel, dim=nq, inputs=[grid.grid.id, points, queries, float(radius)],
-                  outputs=[counts], device=device)
+    grid = build_grid(points, radius) if nq and len(points) else None
+    counts = radius_count(points, queries, radius, grid)
     offsets = wp.zeros(nq + 1, dtype=wp.int32, device=device)
     wp.utils.array_scan(counts, offsets, inclusive=False)
     total = int(offsets.numpy()[-1]) if nq else 0

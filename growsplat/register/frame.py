@@ -30,7 +30,7 @@ import numpy as np
 
 from growsplat.cloud import Cloud
 from growsplat.geometry import make_transform
-from growsplat.register.knn import radius_neighbors
+from growsplat.register.knn import neighbour_counts
 
 REFINE_STEPS = 4
 # stem_frame_near: the 26 directions of a cube's faces, edges and corners, in the principal basis.
@@ -107,7 +107,7 @@ def stem_axis(points: np.ndarray, up: np.ndarray, fit_slope: bool = True,
     size = float(np.linalg.norm(hi - lo))
     cell = size / 40.0
     flat = np.c_[local[:, :2], np.zeros(len(local))]
-    density = np.array([len(n) for n in radius_neighbors(flat, 1.5 * cell, device=device)])
+    density = neighbour_counts(flat, 1.5 * cell, device)
     centre = local[int(np.argmax(density)), :2]
     column = local[np.linalg.norm(local[:, :2] - centre, axis=1) < 1.5 * cell]
     z0 = np.quantile(column[:, 2], 0.005)

@@ -46,6 +46,12 @@ def radius_neighbors(points: np.ndarray, radius: float, queries: np.ndarray | No
     return [np.sort(index[offsets[q]:offsets[q + 1]]) for q in range(len(offsets) - 1)]
 
 
+def neighbour_counts(points: np.ndarray, radius: float, device: str = "cpu") -> np.ndarray:
+    """For each point, the number of points within ``radius`` (inclusive, itself included)."""
+    pts = as_points(points, device)
+    return knn_kernels.radius_count(pts, pts, radius).numpy()[:-1]
+
+
 def nearest_distance(points: np.ndarray, queries: np.ndarray, device: str = "cpu") -> np.ndarray:
     """Distance from each query to its nearest point (inf when ``points`` is empty)."""
     return knn(points, 1, queries, device=device)[1][:, 0]

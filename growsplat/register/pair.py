@@ -22,7 +22,6 @@ from growsplat.register.methods import FINE_METHODS, LEVELLING
 from growsplat.register.result import RegistrationResult
 
 
-
 @dataclass(frozen=True)
 class PairConfig:
     """Coarse search settings, the fine method and its levels.
@@ -37,8 +36,9 @@ class PairConfig:
     growth axis is ``coarse.up`` and the pot stands on the same conveyor every day, so the stem
     base keeps its height: the upright motion is yaw about the axis and a shift across it. "frame":
     the axis is ``coarse.up``, the height free (yaw and a 3D shift). "axis": each plant's stem axis
-    is fitted (starting from ``coarse.up``, or from every principal axis when it is None: clouds in
-    arbitrary frames), the relative tilt taken from the two fits, yaw and a 3D shift solved.
+    is fitted (the fit nearest ``coarse.up`` among those the points give, frame.stem_frame_near; or
+    the best of every principal axis when it is None: clouds in arbitrary frames), the relative
+    tilt taken from the two fits, yaw and a 3D shift solved.
     ``levels``: (voxel, correspondence distance) as fractions of the plant size, coarse to fine;
     each level iterates until a step moves the plant by less than ``step_tolerance`` sizes.
     """
@@ -102,13 +102,13 @@ def register_pair(newer: Cloud, older: Cloud, config: PairConfig = PairConfig(),
 def canonical_frame(cloud: Cloud, config: PairConfig, device: str = "cpu") -> np.ndarray:
     """T_cloud_plant of the cloud's plant frame (see PairConfig.level)."""
     hint = None if config.coarse.up is None else np.asarray(config.coarse.up, dtype=np.float64)
-    if config.level == "axis" and hint is not None:
-        return stem_frame_near(cloud, hint, device=device).T_cloud_plant()
+    if config.level == "axis":
+        frame = plant_frame(cloud, None, device) if hint is None else stem_frame_near(cloud, hint, device=device)
+        return frame.T_cloud_plant()
+    # The hint is the axis; the fitted frame gives only the stem base.
     frame = plant_frame(cloud, hint, device)
-    if config.level != "axis":
-        frame = PlantFrame(frame.base, hint / np.linalg.norm(hint), across_basis(cloud.points, hint)[:, 0],
-                           frame.size, frame.score)
-    return frame.T_cloud_plant()
+    return PlantFrame(frame.base, hint / np.linalg.norm(hint), across_basis(cloud.points, hint)[:, 0],
+                      frame.size, frame.score).T_cloud_plant()
 
 
 def coarse_size(cloud: Cloud) -> float:
