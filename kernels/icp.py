@@ -112,6 +112,7 @@ def icp_terms_kernel(
     target_intensity: wp.array(dtype=wp.float64),
     target_gradient: wp.array(dtype=wp.vec3d),
     poses: wp.array(dtype=wp.mat44d),
+    source_order: wp.array(dtype=wp.int32),
     n_source: wp.int32,
     n_padded: wp.int32,
     near_distance: wp.float64,
@@ -128,15 +129,18 @@ def icp_terms_kernel(
     grid's cells can be small and most queries visit few points.
 
     Inputs: hash grid over ``target``; poses (H,) mapping source into the target frame; intensity
-    and gradient arrays may be empty when lambda = 1. Thread t handles pose t // n_padded and
-    source point t % n_padded (padding threads contribute zero). Output: ``out`` (H * 29,)
+    and gradient arrays may be empty when lambda = 1; ``source_order`` (N,) a permutation of the
+    source rows, best in cell order (a warp's threads then visit the same target cells). Thread t
+    handles pose t // n_padded and the source row source_order[t % n_padded] (padding threads
+    contribute zero). Output: ``out`` (H * 29,)
     accumulated (zero it before the launch).
     """
     t = wp.tid()
     h = t // n_padded
-    i = t - h * n_padded
+    slot = t - h * n_padded
     acc = vec29d()
-    if i < n_source:
+    if slot < n_source:
+        i = source_order[slot]
         T = poses[h]
         s = source[i]
         p = wp.vec3d(
@@ -376,10 +380,12 @@ def icp_terms(
     source_intensity: "wp.array | None" = None,
     target_intensity: "wp.array | None" = None,
     target_gradient: "wp.array | None" = None,
+    source_order: "wp.array | None" = None,
 ) -> np.ndarray:
     """Reduced normal-equation rows (H, 29) float64 for poses (H, 4, 4); see :func:`icp_terms_kernel`.
 
-    ``grid_id``: a hash grid over ``target`` (cells near ``near_distance`` wide)."""
+    ``grid_id``: a hash grid over ``target`` (cells near ``near_distance`` wide); ``source_order``:
+    the order the source rows are visited in (None: as stored)."""
     device = source.device
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
     n_poses = len(poses)
@@ -390,6 +396,8 @@ def icp_terms(
     empty_v = wp.empty(0, dtype=wp.vec3d, device=device)
     if lambda_geometric < 1.0 and (source_intensity is None or target_intensity is None or target_gradient is None):
         raise ValueError("coloured ICP (lambda_geometric < 1) needs source/target intensities and target gradients")
+    if source_order is None:
+        source_order = wp.array(np.arange(n, dtype=np.int32), device=device)
     out = wp.zeros(n_poses * N_TERMS, dtype=wp.float64, device=device)
     wp.launch(
         icp_terms_kernel,
@@ -399,7 +407,7 @@ def icp_terms(
             source_intensity if source_intensity is not None else empty_f,
             target_intensity if target_intensity is not None else empty_f,
             target_gradient if target_gradient is not None else empty_v,
-            wp.array(poses, dtype=wp.mat44d, device=device),
+            wp.array(poses, dtype=wp.mat44d, device=device), source_order,
             n, n_padded, float(min(near_distance, max_distance)), float(max_distance), float(lambda_geometric),
             ROBUST_KERNELS[kernel], float(kernel_k),
         ],

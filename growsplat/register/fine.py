@@ -151,10 +151,13 @@ def icp_batch(
     near = max_distance / 3.0
     grid_id = prepared.grid_id(near)
     n_source = len(source)
+    # Sources visited in cell order: a thread block then reads the same few target cells. The
+    # source moves little between iterations, so its first order stays good.
+    order = knn_kernels.query_order(knn_kernels.build_grid(src, near), src)
 
     def evaluate(poses):
         rows = icp_kernels.icp_terms(grid_id, near, src, prepared.points, prepared.normals, poses, max_distance,
-                                     lam, kernel, kernel_k, **extra)
+                                     lam, kernel, kernel_k, source_order=order, **extra)
         count = rows[:, icp_kernels.COUNT_SLOT]
         fitness = count / n_source
         rmse = np.where(count > 0, np.sqrt(rows[:, icp_kernels.ERROR2_SLOT] / np.maximum(count, 1)), 0.0)
