@@ -199,17 +199,32 @@ def visible_gpus(environ: dict, device_count: int) -> list[str]:
     return gpus[:device_count]
 
 
+# Two workers per GPU overlap one plant's CPU stages (process start, registration, renders) with
+# another's training: 1.61x the plant-days per hour of one worker on one H200 (BENCHMARKS.md, Batch).
+WORKERS_PER_GPU = 2
+MIN_CORES_PER_WORKER = 4
+
+
+def default_workers(gpus: list[str], cpus: int) -> int:
+    """Local workers when ``--workers`` is not given: two per GPU where every worker keeps
+    MIN_CORES_PER_WORKER CPU cores, else one per GPU; one per CPU core without GPUs."""
+    if not gpus:
+        return max(1, cpus)
+    per_gpu = WORKERS_PER_GPU if cpus >= WORKERS_PER_GPU * MIN_CORES_PER_WORKER * len(gpus) else 1
+    return per_gpu * len(gpus)
+
+
 def worker_specs(gpus: list[str], cpus: int, workers: int | None = None) -> list[WorkerSpec]:
     """Worker processes for a local cluster.
 
-    With GPUs: ``workers`` (default: one per GPU) workers over the GPUs in order, round robin when
-    there are more workers than GPUs; each sees only its GPU (CUDA_VISIBLE_DEVICES) and offers
-    ``GPU=1``, so one GPU task runs per worker. Without: ``workers`` (default one per CPU core).
-    Each worker gets an equal share of the CPU cores for torch/OpenMP threads.
+    With GPUs: ``workers`` (default: :func:`default_workers`) workers over the GPUs in order, round
+    robin when there are more workers than GPUs; each sees only its GPU (CUDA_VISIBLE_DEVICES) and
+    offers ``GPU=1``, so one GPU task runs per worker. Without: ``workers`` (default one per CPU
+    core). Each worker gets an equal share of the CPU cores for torch/OpenMP threads.
     """
     if workers is not None and workers < 1:
         raise ValueError(f"--workers {workers}: give at least 1")
-    count = workers or (len(gpus) if gpus else max(1, cpus))
+    count = workers or default_workers(gpus, cpus)
     threads = str(max(1, cpus // count))
     if not gpus:
         return [WorkerSpec(f"cpu-{i}", {"OMP_NUM_THREADS": threads}, {}) for i in range(count)]

@@ -199,12 +199,19 @@ def test_toml_and_yaml_manifests_give_the_same_plants_and_settings(plants, tmp_p
 
 
 # ------------------------------------------------------------------------------ GPUs and workers
-def test_one_worker_per_gpu_each_seeing_only_its_gpu():
+def test_workers_per_gpu_each_seeing_only_its_gpu():
     eight = [str(i) for i in range(8)]
+    # enough cores: two workers per GPU, round robin over the GPUs
     specs = worker_specs(eight, cpus=128)
+    assert [s.env["CUDA_VISIBLE_DEVICES"] for s in specs] == eight + eight
+    assert len({s.name for s in specs}) == 16 and specs[0].name == "gpu-0-0" and specs[8].name == "gpu-0-1"
+    assert all(s.resources == {"GPU": 1} and s.env["OMP_NUM_THREADS"] == "8" for s in specs)
+    # fewer than 8 cores per GPU: one worker per GPU
+    specs = worker_specs(eight, cpus=32)
     assert [s.env["CUDA_VISIBLE_DEVICES"] for s in specs] == eight
     assert [s.name for s in specs] == [f"gpu-{i}" for i in range(8)]
-    assert all(s.resources == {"GPU": 1} and s.env["OMP_NUM_THREADS"] == "16" for s in specs)
+    assert all(s.resources == {"GPU": 1} and s.env["OMP_NUM_THREADS"] == "4" for s in specs)
+    assert len(worker_specs(["0"], cpus=16)) == 2 and len(worker_specs(["0"], cpus=7)) == 1
     # the scaling runs: the first 1 or 2 GPUs
     assert [s.env["CUDA_VISIBLE_DEVICES"] for s in worker_specs(eight, 128, workers=2)] == ["0", "1"]
     # more workers than GPUs: round robin, each still one GPU task at a time

@@ -3,9 +3,9 @@
 Profiles (each flag overrides them):
 - ``throughput`` (issue 7): 4 synthetic plants x 3 days; variants ``loop`` (one `growsplat run`
   process per plant, one after another, as a shell loop would; ``loop:omp1`` the same with
-  OMP_NUM_THREADS=1, the thread count batch gives a CPU worker), ``batch`` (one worker per GPU, or
-  per CPU core) and ``batch:2`` (two workers: on one GPU they overlap one plant's CPU stages with
-  another's training).
+  OMP_NUM_THREADS=1, the thread count batch gives a CPU worker), ``batch`` (growsplat batch's
+  default: two workers per GPU, which overlap one plant's CPU stages with another's training, or
+  one per CPU core) and ``batch:N`` (N workers).
 - ``scaling`` (issue 8): 8 plants x 5 days at 1024 x 768 px (15 cameras), ``batch:1``, ``batch:2``,
   ``batch:all``: one worker per GPU on the first 1, 2 and all GPUs of the machine.
 
@@ -39,6 +39,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from growsplat.batch import default_workers  # noqa: E402
 from growsplat.io.atomic import write_json, write_text  # noqa: E402
 
 
@@ -62,7 +63,7 @@ class Profile:
 # 10-minute device call; the figures are the batch's gain over the loop and across GPUs.
 PROFILES = {
     ("throughput", "cpu"): Profile(4, 3, 320, 256, 300, 3000, 8, (96, 64), ("loop", "loop:omp1", "batch:1", "batch")),
-    ("throughput", "cuda"): Profile(4, 3, 640, 512, 500, 100_000, 36, (320, 240), ("loop", "batch", "batch:2")),
+    ("throughput", "cuda"): Profile(4, 3, 640, 512, 500, 100_000, 36, (320, 240), ("loop", "batch:1", "batch")),
     ("scaling", "cpu"): Profile(8, 5, 320, 256, 100, 3000, 4, (64, 48), ("batch:1", "batch:2")),
     ("scaling", "cuda"): Profile(8, 5, 1024, 768, 300, 200_000, 36, (320, 240), ("batch:1", "batch:2", "batch:all")),
 }
@@ -182,8 +183,10 @@ def run_variant(name: str, plants: list[Path], p: Profile, work: Path, device: s
         manifest = work / "manifest.toml"
         manifest.write_text("plants = [" + ", ".join(json.dumps(str(pl)) for pl in plants) + "]\n")
         count = name.partition(":")[2]
-        machine = (gpu_count() if device == "cuda" else 0) or os.cpu_count()  # what batch starts by default
-        workers = int(count) if count not in ("", "all") else machine
+        gpus = [str(i) for i in range(gpu_count() if device == "cuda" else 0)]
+        workers = int(count) if count not in ("", "all") else len(gpus) or os.cpu_count()
+        if not count:
+            workers = default_workers(gpus, os.cpu_count() or 1)
         extra = ["--workers", str(workers)] if count else []
         commands = [cli("batch", str(manifest), "--out", str(out), "--device", device, *extra, *settings(p))]
     print(f"{name}: {len(plants)} plants x {p.days} days ...", flush=True)
