@@ -380,12 +380,13 @@ def icp_terms(
     source_intensity: "wp.array | None" = None,
     target_intensity: "wp.array | None" = None,
     target_gradient: "wp.array | None" = None,
-    source_order: "wp.array | None" = None,
+    *,
+    source_order: "wp.array",
 ) -> np.ndarray:
     """Reduced normal-equation rows (H, 29) float64 for poses (H, 4, 4); see :func:`icp_terms_kernel`.
 
     ``grid_id``: a hash grid over ``target`` (cells near ``near_distance`` wide); ``source_order``:
-    the order the source rows are visited in (None: as stored)."""
+    the order the source rows are visited in (int32, a permutation; :func:`knn.query_order`)."""
     device = source.device
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
     n_poses = len(poses)
@@ -396,8 +397,6 @@ def icp_terms(
     empty_v = wp.empty(0, dtype=wp.vec3d, device=device)
     if lambda_geometric < 1.0 and (source_intensity is None or target_intensity is None or target_gradient is None):
         raise ValueError("coloured ICP (lambda_geometric < 1) needs source/target intensities and target gradients")
-    if source_order is None:
-        source_order = wp.array(np.arange(n, dtype=np.int32), device=device)
     out = wp.zeros(n_poses * N_TERMS, dtype=wp.float64, device=device)
     wp.launch(
         icp_terms_kernel,
