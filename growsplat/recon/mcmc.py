@@ -65,7 +65,7 @@ class MCMCStrategy:
 
     Schedule (gsplat's): at steps ``refine_start < step < refine_stop`` with ``step % refine_every
     == 0`` first relocate, then grow; noise on every step. Random choices draw their Warp seeds
-    from ``generator`` (a CPU ``torch.Generator``), so a seed reproduces a run on any device.
+    from ``generator`` (a CPU ``torch.Generator``), so the draws follow the seed alone, whatever the device.
     """
 
     def __init__(self, config: ReconConfig, generator: torch.Generator):
