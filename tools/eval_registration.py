@@ -43,7 +43,7 @@ def synthetic_days(seed: int, days: int, points: int, noise_m: float, outliers: 
 
 def evaluate(seed: int, args: argparse.Namespace) -> dict:
     clouds, poses, heights = synthetic_days(seed, args.days, args.points, args.noise_mm / 1000.0, args.outliers)
-    config = PairConfig(fine=args.fine, level=args.level)
+    config = PairConfig(fine=args.fine, level=args.level, color_weight=args.color_weight)
     start = time.perf_counter()
     seq = register_sequence(clouds, [f"day{d}" for d in range(args.days)], config, device=args.device)
     seconds = time.perf_counter() - start
@@ -71,6 +71,8 @@ def main() -> None:
     parser.add_argument("--outliers", type=float, default=0.01, help="outlier fraction")
     parser.add_argument("--fine", choices=tuple(FINE_METHODS), default=PairConfig.fine)
     parser.add_argument("--level", choices=tuple(LEVELLING), default=PairConfig.level)
+    parser.add_argument("--color-weight", type=float, default=PairConfig.color_weight,
+                        help="weight of the photometric term in the growth ICP (0: geometry only)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
