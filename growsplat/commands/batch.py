@@ -32,7 +32,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", type=Path, required=True, help="output folder: one sub-folder per plant (reused to resume)")
     p.add_argument("--scheduler", default="local",
                    help="'local' (default): start a cluster on this machine, two workers per GPU (one where the "
-                   "machine has fewer than 8 CPU cores per GPU; one per CPU core without GPUs); or the address of a running Dask scheduler, e.g. tcp://HOST:8786 "
+                   "machine has fewer than 8 CPU cores per GPU; one per CPU core without GPUs); or the address "
+                   "of a running Dask scheduler, e.g. tcp://HOST:8786 "
                    "(dask-jobqueue, `dask scheduler` + `dask worker --resources GPU=1`, ...)")  # fmt: skip
     p.add_argument("--workers", type=int, default=None,
                    help="local: number of worker processes (spread over the GPUs in order); "
