@@ -89,10 +89,14 @@ class PreparedTarget:
         if cloud.colors is not None:
             self.intensity = as_intensity(cloud.colors, self.points.device)
 
-    def grid_id(self, cell: float) -> int:
+    def grid(self, cell: float) -> "knn_kernels.PointGrid":
+        """The target's hash grid with cells ``cell`` wide (built once per width)."""
         if cell not in self._grids:
             self._grids[cell] = knn_kernels.build_grid(self.points, cell, self.extent)
-        return self._grids[cell].grid.id
+        return self._grids[cell]
+
+    def grid_id(self, cell: float) -> int:
+        return self.grid(cell).grid.id
 
     def gradient(self, max_distance: float):
         """Tangent-plane intensity gradients from the 30 nearest within 2 * max_distance (as Open3D)."""
@@ -153,7 +157,7 @@ def icp_batch(
     n_source = len(source)
     # Sources visited in cell order: a thread block then reads the same few target cells. The
     # source moves little between iterations, so its first order stays good.
-    order = knn_kernels.query_order(knn_kernels.build_grid(src, near), src)
+    order = knn_kernels.query_order(prepared.grid(near), src)
 
     def evaluate(poses):
         rows = icp_kernels.icp_terms(grid_id, near, src, prepared.points, prepared.normals, poses, max_distance,

@@ -37,6 +37,8 @@ REFINE_STEPS = 4
 CUBE_DIRECTIONS = np.array([d for d in itertools.product((-1.0, 0.0, 1.0), repeat=3) if any(d)])
 CUBE_DIRECTIONS /= np.linalg.norm(CUBE_DIRECTIONS, axis=1, keepdims=True)
 NEAR_HINT_REFINE_STEPS = 12
+# stem_frame_near starts fits only from the cube directions this close to the hint [deg].
+NEAR_HINT_START_DEG = 60.0
 # A stem tracked over at least half the plant's lower 60 % (stem_axis's score): a real stem.
 GOOD_STEM_SCORE = 0.5
 # A stem axis fitted further than this from the hint has followed a petiole or a leaf seen edge-on
@@ -180,7 +182,7 @@ def settled_stem(points: np.ndarray, axis: np.ndarray, steps: int, device: str =
 def stem_frame_near(cloud: Cloud, up, max_deg: float = 40.0, device: str = "cpu") -> PlantFrame:
     """The plant frame of the best stem near the hint ``up``, from candidates the points alone give.
 
-    Each of the 26 cube directions in the signed principal basis (within 60 deg of ``up``) starts
+    Each of the 26 cube directions in the signed principal basis (within NEAR_HINT_START_DEG of ``up``) starts
     a stem fit that is re-run along its own result until it settles (a fixed point of
     :func:`stem_axis`). Of the settled axes within ``max_deg`` of ``up``, the one nearest ``up``
     among those scoring at least ``GOOD_STEM_SCORE`` wins, else the best-scoring one (nearest-angle
@@ -196,7 +198,7 @@ def stem_frame_near(cloud: Cloud, up, max_deg: float = 40.0, device: str = "cpu"
     candidates = []
     for direction in CUBE_DIRECTIONS:
         start = basis @ direction
-        if start @ up < np.cos(np.radians(60.0)):
+        if start @ up < np.cos(np.radians(NEAR_HINT_START_DEG)):
             continue
         frame = settled_stem(pts, start, NEAR_HINT_REFINE_STEPS, device)
         angle = float(np.degrees(np.arccos(np.clip(frame.axis @ up, -1.0, 1.0))))
