@@ -78,6 +78,7 @@ class DayRecord:
     registration_ok: bool | None = None
     registration_fitness: float | None = None
     registration_rmse_m: float | None = None
+    registration_confidence: float | None = None
     plant_height_m: float | None = None
     T_prev_k: list | None = None
     T_W_k: list | None = None
@@ -256,6 +257,7 @@ def _fill_day_record(record: DayRecord, folder: Path, registration: dict | None,
         record.registration_ok = registration["ok"]
         record.registration_fitness = registration.get("fitness")
         record.registration_rmse_m = registration.get("inlier_rmse")
+        record.registration_confidence = registration.get("confidence")
         record.T_prev_k = registration.get("T_prev_k")
     if T_W_k is not None:
         from growsplat.io.cloud_io import read_cloud
@@ -274,7 +276,8 @@ def write_sequence(out: Path, records: list[DayRecord]) -> None:
         "convention": "T_a_b maps points of frame b into frame a; day k's rig frame is 'k', W is the world frame "
                       "(origin at the stem base, +z up the stem); T_W_k is null for days that failed",
         "days": [{k: r[k] for k in ("date", "status", "registered_to", "registration_ok", "registration_fitness",
-                                    "registration_rmse_m", "T_prev_k", "T_W_k")} for r in rows],
+                                    "registration_rmse_m", "registration_confidence", "T_prev_k", "T_W_k")}
+                 for r in rows],
     })  # fmt: skip
     write_json(out / "summary.json", {"days": rows, "failed": [r["date"] for r in rows if r["status"] != "ok"]})
     plot_metrics([r for r in rows if r["status"] != "reconstruction_failed"], out / "metrics.png")

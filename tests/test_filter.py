@@ -34,3 +34,15 @@ def test_each_filter_counts_its_artefacts():
     # normals: the splat's smallest axis (local z rotated into the world)
     R = quat_to_rotmat(d["quats"][21:])
     np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", cloud.normals, R[:, :, 2])), 1.0, atol=1e-5)
+
+
+def test_faint_splats_of_a_short_training_are_kept():
+    # A short or low-resolution training leaves thin parts (a stem) as many faint splats
+    # (opacity 0.01-0.05 on a 1500-step 320 x 256 px day): they are surface, not artefacts.
+    # Only those below twice MCMC's dead threshold (0.005) go.
+    d = make_splats(200, np.random.default_rng(1))
+    opacity = np.r_[np.full(100, 0.03), np.full(60, 0.012), np.full(40, 0.006)]
+    d["logit_opacities"] = np.log(opacity / (1.0 - opacity))
+    splats = Splats(**{k: torch.tensor(v, dtype=torch.float32) for k, v in d.items()})
+    _, counts = splats_to_cloud(splats)
+    assert counts["transparent"] == 40 and counts["kept"] == 160

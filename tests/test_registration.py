@@ -115,7 +115,56 @@ def test_align_cli_millimetres_text_and_exit_code_2(days, tmp_path):
     assert rot < 2.0 and t < 0.08 * height
     write_cloud_ply(tmp_path / "blob.ply", Cloud(np.random.default_rng(1).normal(0, 0.05, (2000, 3)) * [1, 0.2, 0.02]))
     bad = run_cli("align", tmp_path / "blob.ply", tmp_path / "old.xyzrgb")
-    assert bad.returncode == 2 and "no candidate passed" in bad.stderr and bad.stdout == ""
+    assert bad.returncode == 2 and "failed its checks" in bad.stderr and bad.stdout == ""
+
+
+def test_align_json_says_path_confidence_and_checks(days, tmp_path):
+    (older, _, _), (newer, _, _) = days[1], days[2]
+    write_cloud_ply(tmp_path / "new.ply", newer)
+    write_cloud_ply(tmp_path / "old.ply", older)
+    out = run_cli("align", tmp_path / "new.ply", tmp_path / "old.ply")
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    assert result["path"] == "axis"  # upright rig clouds: both stems near +z
+    assert 0.0 < result["confidence"] <= 1.0
+    assert set(result["checks"]) == {"coverage", "temporal_bound", "fitness", "fine_shift", "base_offset"}
+    assert all(c["ok"] for c in result["checks"].values())
+
+
+def test_a_pose_off_the_stem_base_is_refused_with_its_reason(days):
+    # The newer plant lifted by half its height on a conveyor that keeps the pot's height: no pose
+    # that keeps the base covers the older plant, so every answer is wrong and must be refused.
+    (older, _, height), (newer, _, _) = days[1], days[2]
+    lifted = newer.transformed(make_transform(np.eye(3), [0.0, 0.0, 0.5 * height]))
+    result = register_pair(lifted, older, CONFIG)
+    assert not result.ok and "failed checks" in result.reason
+    failed = {name for name, c in result.checks.items() if not c["ok"]}
+    assert failed & {"coverage", "fitness", "base_offset", "fine_shift"}, result.checks
+
+
+def test_free_path_registers_clouds_in_unrelated_frames(days):
+    # The newer cloud turned 70 deg off the vertical (no shared up direction): "auto" finds no stem
+    # near +z that passes the checks and takes the frame-free path. Its 6-DoF ICP has no growth
+    # nuisance, so its bound is growth's bias on a seedling (1.8 deg / 2.1 % measured), not 0.5 %.
+    (older, T_o, height), (newer, T_n, _) = days[2], days[3]
+    T_place = make_transform(rotvec_to_rotmat(np.radians(70.0) * np.array([0.8, -0.6, 0.0])) @ rot_z(2.0),
+                             [0.3, -0.1, 0.2])
+    result = register_pair(newer.transformed(T_place), older, PairConfig(level="auto"))
+    assert result.ok and result.path == "free", result.reason
+    centroid = newer.points.mean(axis=0)
+    T_true = T_o @ invert_transform(T_n)
+    rot, _ = transform_error(result.T_target_source @ T_place, T_true)
+    moved = np.linalg.norm((result.T_target_source @ T_place)[:3, :3] @ centroid + (result.T_target_source @ T_place)[:3, 3]
+                           - (T_true[:3, :3] @ centroid + T_true[:3, 3]))
+    assert rot < 3.0 and moved < 0.03 * height, (rot, moved / height)
+
+
+def test_large_clouds_are_downsampled_to_the_same_answer(days):
+    (older, _, height), (newer, _, _) = days[1], days[2]
+    full = register_pair(newer, older, CONFIG)
+    small = register_pair(newer, older, PairConfig(max_points=1500))
+    rot, t = transform_error(small.T_target_source, full.T_target_source)
+    assert small.ok and rot < 1.0 and t < 0.01 * height, (rot, t / height)
 
 
 def test_plant_frame_finds_stem_base(days):
@@ -187,7 +236,8 @@ def test_answer_does_not_depend_on_where_the_source_stands(days, tilt_deg, lift_
     # by a motion its levelling leaves free (yaw and a shift across the axis on the conveyor; a
     # lift too when the height is free; a tilt too when no up hint is used) gives the same answer;
     # the growth ICP's to the jitter of its last iterations (it ends at max_iteration, with steps of
-    # ~1e-4 rad as correspondences switch), the others' to rounding.
+    # ~1e-4 rad as correspondences switch; its fittest start may differ by that: 0.0125 deg seen),
+    # the others' to rounding.
     (older, _, height), (newer, _, _) = days[1], days[2]
     tilt = rotvec_to_rotmat(np.radians(tilt_deg) * np.array([0.6, 0.8, 0.0]))
     T_place = make_transform(tilt @ rot_z(np.radians(-118.0)), [0.031, -0.017, lift_m])
@@ -195,5 +245,5 @@ def test_answer_does_not_depend_on_where_the_source_stands(days, tilt_deg, lift_
     moved = register_pair(newer.transformed(T_place), older, config)
     assert first.ok == moved.ok
     rot, t = transform_error(moved.T_target_source @ T_place, first.T_target_source)
-    rot_tol_deg, t_tol = (1e-2, 1e-3) if config.fine == "growth" else (1e-5, 1e-5)
+    rot_tol_deg, t_tol = (2e-2, 1e-3) if config.fine == "growth" else (1e-5, 1e-5)
     assert rot < rot_tol_deg and t < t_tol * height, (rot, t / height)

@@ -1,6 +1,8 @@
-"""Robustness of registration across growth on real data: corn_plant01 (three dates, own frames).
+"""Robustness of registration across growth on real data: the maize plants of ../shared/data.
 
-For each consecutive pair (newer -> older) the newer cloud is re-placed at random ``--trials``
+The plants: corn_plant01 (three dates) and corn_plants_04_12 (plants 4 and 12, two dates each),
+every capture in its own frame; files named ``[PLANT_]YYYY-MM-DD.xyzrgb`` (one plant per prefix).
+For each consecutive pair of a plant (newer -> older) the newer cloud is re-placed at random ``--trials``
 times (yaw uniform in +-180 deg, tilt up to ``--tilt-deg`` about a random horizontal axis, a
 horizontal shift up to ``--shift`` plant sizes) and registered back; each answer is mapped to
 the original newer frame (T_older_newer = T_est @ T_place). There is no ground truth, so the figure
@@ -33,6 +35,12 @@ from growsplat.register.frame import plant_frame  # noqa: E402
 from growsplat.register.pair import PairConfig, register_pair  # noqa: E402
 
 DATA = REPO.parent / "shared" / "data"
+
+
+def consecutive_pairs(names: list[str]) -> list[tuple[str, str]]:
+    """(older, newer) names of consecutive captures of each plant: names ``DIR/[PLANT_]DATE``, sorted."""
+    plant = lambda name: name[: -len("YYYY-MM-DD")]  # noqa: E731
+    return [(a, b) for a, b in zip(names[:-1], names[1:]) if plant(a) == plant(b)]
 
 
 def random_placement(rng, tilt_deg, shift):
@@ -83,7 +91,7 @@ def open3d_standard(source, target, voxel, rng):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=DATA / "corn_plant01")
+    ap.add_argument("--data", type=Path, nargs="+", default=[DATA / "corn_plant01", DATA / "corn_plants_04_12"])
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--tilt-deg", type=float, default=5.0)
     ap.add_argument("--shift", type=float, default=0.2, help="maximum shift [plant sizes]")
@@ -91,7 +99,7 @@ def main(argv=None) -> int:
     ap.add_argument("--pct", type=float, default=1.0)
     ap.add_argument("--voxels", type=float, nargs="*", default=[1 / 50, 1 / 100])
     ap.add_argument("--fine", default=PairConfig.fine, help="PairConfig.fine")
-    ap.add_argument("--level", default="axis", help="PairConfig.level")
+    ap.add_argument("--level", default="auto", help="PairConfig.level (default: align's)")
     ap.add_argument("--no-up", action="store_true",
                     help="no growth-direction hint (CoarseConfig.up None: each plant stood on its fitted axis)")
     ap.add_argument("--no-open3d", action="store_true")
@@ -100,17 +108,16 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
-    if not args.data.is_dir():
-        print(f"eval_corn: {args.data} not found (../shared/data next to the checkout)", file=sys.stderr)
+    missing = [d for d in args.data if not d.is_dir()]
+    if missing:
+        print(f"eval_corn: {missing[0]} not found (../shared/data next to the checkout)", file=sys.stderr)
         return 1
-    files = sorted(args.data.glob("*.xyzrgb"))
-    clouds = {f.stem: read_cloud(f) for f in files}
-    names = sorted(clouds)
+    clouds = {f"{d.name}/{f.stem}": read_cloud(f) for d in args.data for f in sorted(d.glob("*.xyzrgb"))}
     rng = np.random.default_rng(args.seed)
     coarse = CoarseConfig(up=None if args.no_up else (0.0, 0.0, 1.0), use_features=args.features)
     config = PairConfig(coarse=coarse, fine=args.fine, level=args.level)
     rows = []
-    for older, newer in zip(names[:-1], names[1:]):
+    for older, newer in consecutive_pairs(sorted(clouds)):
         target, source = clouds[older], clouds[newer]
         frame = plant_frame(target, None if args.no_up else (0.0, 0.0, 1.0))
         lo, hi = np.percentile(target.points[:, 2], [1, 99])
@@ -133,7 +140,8 @@ def main(argv=None) -> int:
                     T = open3d_standard(placed, target, v * frame.size, np.random.default_rng(trial))
                     theirs_s[v].append(time.perf_counter() - t0)
                     theirs[v].append(T @ T_place)
-            print(f"{newer}->{older} trial {trial}: ok={result.ok} score={result.fitness:.3f} "
+            print(f"{newer}->{older} trial {trial}: ok={result.ok} fitness={result.fitness:.3f} "
+                  f"confidence={result.confidence:.2f} {result.reason} "
                   f"{result.seconds:.1f}s", flush=True)
         frac, consensus = consistency(ours, args.deg, dist)
         row = {"pair": f"{newer} -> {older}", "plant_height_m": height, "ours_agree": frac,

@@ -1,36 +1,68 @@
 """Registration across growth against the synthetic generator's ground truth.
 
-For a synthetic plant (seed, days, points per day, noise) sampled in each day's rig frame, register
-every day to the previous one (growsplat.register.sequence) and report, per consecutive pair and
-for the chain composed back to the first day, the rotation error [deg] and the translation error
-[% of the plant height of the later day] against the truth T_prev_k = T_rig_plant(k-1)
-T_rig_plant(k)^-1. Prints a table; ``--out`` writes the figures as JSON.
+Two sources of day clouds, each day in its own rig placement (random yaw and shift):
+
+- ``sampled`` (default): noisy samples of the true surface (the rig's points.ply kind), ``--points``
+  a day with ``--noise-mm``;
+- ``trained``: the pipeline's own input, the filtered splat cloud of a day trained on rendered
+  images (``growsplat synth`` at ``--res``, then the reconstruction and splats-to-cloud stages of
+  ``growsplat run`` with ``--steps`` and ``--cap``, defaults otherwise). Plants and trainings are
+  cached under ``--work`` (resumable), so a change of the registration re-runs only that.
+
+Every day is registered to the last good one (growsplat.register.sequence) and the chain composed
+back to the first day. Per pair and for the chain: the rotation error [deg] and the error at the
+newer plant's centroid (the area-weighted centroid of the true plant surface moved by the estimate
+and by the truth) [% of the newer day's true plant height], the result's ``ok`` and confidence. A
+pair reported ``ok`` but off by more than ``--wrong-deg`` or ``--wrong-pct`` counts as a wrong
+answer passed as right (target: none); ``--skip`` drops days (1-based day indices after the first)
+so longer gaps are tested. Prints a table; ``--out`` writes the figures as JSON.
 
     .venv/bin/python tools/eval_registration.py --seeds 0 1 2 --days 10 --points 10000 --noise-mm 1
+    .venv/bin/python tools/eval_registration.py --source trained --seeds 11 12 --days 4 --res 320 256 \
+        --steps 1500 --cap 20000 --work /tmp/eval_trained
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from growsplat.cloud import Cloud
-from growsplat.geometry import invert_transform, transform_error
-from growsplat.register.methods import FINE_METHODS, LEVELLING
-from growsplat.register.pair import PairConfig
-from growsplat.register.sequence import register_sequence
-from growsplat.synthetic import GrowthParams, SyntheticConfig, day_point_cloud, placement, plant_height_m, plant_mesh
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from growsplat.cloud import Cloud  # noqa: E402
+from growsplat.geometry import invert_transform, transform_error, transform_points  # noqa: E402
+from growsplat.register.methods import FINE_METHODS, LEVELLING  # noqa: E402
+from growsplat.register.pair import PairConfig  # noqa: E402
+from growsplat.register.sequence import register_sequence  # noqa: E402
+from growsplat.synthetic import (  # noqa: E402
+    GrowthParams,
+    SyntheticConfig,
+    day_point_cloud,
+    placement,
+    plant_height_m,
+    plant_mesh,
+)
 
 
-def synthetic_days(seed: int, days: int, points: int, noise_m: float, outliers: float):
-    """(clouds in their rig frames, T_rig_plant per day, plant height [m] per day)."""
+def plant_centroid(mesh) -> np.ndarray:
+    """Area-weighted centroid (3,) of the plant's surface (no pot, no soil), in the mesh's frame."""
+    faces = mesh.faces[mesh.plant_faces]
+    areas = mesh.face_areas()[mesh.plant_faces]
+    centres = mesh.vertices[faces].mean(axis=1)
+    return (areas[:, None] * centres).sum(axis=0) / areas.sum()
+
+
+def sampled_days(seed: int, days: int, points: int, noise_m: float, outliers: float):
+    """(clouds in their rig frames, T_rig_plant per day, plant height [m], centroid in P per day)."""
     params = GrowthParams(seed=seed)
     config = SyntheticConfig(growth=params, points_per_day=points, point_noise_m=noise_m, outlier_fraction=outliers)
-    clouds, poses, heights = [], [], []
+    clouds, poses, heights, centroids = [], [], [], []
     for d in range(days):
         mesh = plant_mesh(params, d)
         T = placement(params, d)
@@ -38,64 +70,154 @@ def synthetic_days(seed: int, days: int, points: int, noise_m: float, outliers: 
         clouds.append(Cloud(pts.astype(np.float64), colors.astype(np.float64)))
         poses.append(T)
         heights.append(plant_height_m(mesh))
-    return clouds, poses, heights
+        centroids.append(plant_centroid(mesh))
+    return clouds, poses, heights, centroids
 
 
-def evaluate(seed: int, args: argparse.Namespace) -> dict:
-    clouds, poses, heights = synthetic_days(seed, args.days, args.points, args.noise_mm / 1000.0, args.outliers)
+def trained_days(seed: int, args: argparse.Namespace):
+    """As :func:`sampled_days`, the clouds from splats trained on the synthetic plant's renders."""
+    import torch
+
+    from growsplat.config import apply_overrides
+    from growsplat.data import load_plant
+    from growsplat.io.splat_ply import read_splat_ply
+    from growsplat.pipeline import RunConfig, reconstruct_day
+    from growsplat.register.filter import splats_to_cloud
+    from growsplat.synthetic import generate, read_ground_truth, read_mesh_ply
+
+    width, height = args.res
+    plant_dir = args.work / f"seed{seed}_{width}x{height}_{args.days}d"
+    out = args.work / f"{plant_dir.name}_s{args.steps}_c{args.cap}"
+    truth_file = plant_dir / "ground_truth.json"
+    # The splats are all this needs: a work folder brought from another machine (the GPU's) holds
+    # the ground truth and each day's splats.ply, without images. The clouds are made here, with
+    # the current filter.
+    if not truth_file.is_file() or not all((out / d.date / "splats.ply").is_file() for d in read_ground_truth(plant_dir)):
+        if not truth_file.is_file():
+            generate(plant_dir, args.days, width, height, seed, device=args.device, overwrite=True)
+        config = apply_overrides(RunConfig(), {"recon": {"iterations": args.steps, "cap_max": args.cap}})
+        plant = load_plant(plant_dir)
+        for k in range(len(plant.days)):
+            reconstruct_day(plant, k, out, config, torch.device(args.device), progress=False)
+    truth = read_ground_truth(plant_dir)
+    clouds = [splats_to_cloud(read_splat_ply(out / t.date / "splats.ply"), device=args.device)[0] for t in truth]
+    meshes = [read_mesh_ply(t.mesh_path) for t in truth]
+    return clouds, [t.T_rig_plant for t in truth], [t.plant_height_m for t in truth], [plant_centroid(m) for m in meshes]
+
+
+def errors(T_est: np.ndarray, T_true: np.ndarray, centroid: np.ndarray, height: float) -> tuple[float, float]:
+    """(rotation error [deg], error at ``centroid`` (source frame) [% of ``height``])."""
+    rot, _ = transform_error(T_est, T_true)
+    moved = transform_points(T_est, centroid[None])[0] - transform_points(T_true, centroid[None])[0]
+    return rot, 100.0 * float(np.linalg.norm(moved)) / height
+
+
+def evaluate(seed: int, args: argparse.Namespace) -> dict | None:
+    if args.source == "trained":
+        clouds, poses, heights, centroids = trained_days(seed, args)
+        if args.prepare:
+            return None
+    else:
+        clouds, poses, heights, centroids = sampled_days(seed, args.days, args.points, args.noise_mm / 1000.0,
+                                                         args.outliers)
+    keep = [d for d in range(len(clouds)) if d not in set(args.skip)]
     config = PairConfig(fine=args.fine, level=args.level, color_weight=args.color_weight)
     start = time.perf_counter()
-    seq = register_sequence(clouds, [f"day{d}" for d in range(args.days)], config, device=args.device)
+    seq = register_sequence([clouds[d] for d in keep], [f"day{d}" for d in keep], config, device=args.device)
     seconds = time.perf_counter() - start
     pairs, chain = [], []
-    for k in range(1, args.days):
-        day = seq.days[k]
-        if not day.ok:
-            pairs.append({"day": k, "ok": False, "reason": day.reason})
-            continue
-        prev = int(day.prev.removeprefix("day"))
-        rot, t = transform_error(day.T_prev_k, poses[prev] @ invert_transform(poses[k]))
-        pairs.append({"day": k, "prev": prev, "ok": True, "rot_deg": rot, "trans_pct": 100 * t / heights[k]})
-        T_0k = invert_transform(seq.days[0].T_W_k) @ day.T_W_k
-        rot, t = transform_error(T_0k, poses[0] @ invert_transform(poses[k]))
-        chain.append({"day": k, "rot_deg": rot, "trans_pct": 100 * t / heights[k]})
+    for day in seq.days[1:]:
+        k, prev = int(day.name.removeprefix("day")), int(day.prev.removeprefix("day"))
+        # Centroid of the newer plant in its rig frame k.
+        c_k = transform_points(poses[k], centroids[k][None])[0]
+        rot, pct = errors(day.T_prev_k, poses[prev] @ invert_transform(poses[k]), c_k, heights[k])
+        wrong = rot > args.wrong_deg or pct > args.wrong_pct
+        pairs.append({"day": k, "prev": prev, "ok": day.ok, "confidence": day.confidence, "reason": day.reason,
+                      "rot_deg": rot, "centroid_pct": pct, "wrong": wrong, "fitness": day.fitness,
+                      "checks": {name: c["value"] for name, c in day.checks.items()}})
+        if day.ok:
+            T_0k = invert_transform(seq.days[0].T_W_k) @ day.T_W_k
+            rot, pct = errors(T_0k, poses[0] @ invert_transform(poses[k]), c_k, heights[k])
+            chain.append({"day": k, "rot_deg": rot, "centroid_pct": pct})
     return {"seed": seed, "seconds": seconds, "heights_mm": [1000 * h for h in heights], "pairs": pairs, "chain": chain}
+
+
+def summary(results: list[dict]) -> dict:
+    """Worst pair and chain among the right answers passed, and the counts of each outcome."""
+    pairs = [p for r in results for p in r["pairs"]]
+    passed = [p for p in pairs if p["ok"]]
+    chain = [c for r in results for c in r["chain"]]
+    return {
+        "pairs": len(pairs),
+        "passed": len(passed),
+        "wrong_passed": sum(p["wrong"] for p in passed),
+        "right_refused": sum(not p["ok"] and not p["wrong"] for p in pairs),
+        "wrong_refused": sum(not p["ok"] and p["wrong"] for p in pairs),
+        "worst_pair_deg": max((p["rot_deg"] for p in passed), default=None),
+        "worst_pair_pct": max((p["centroid_pct"] for p in passed), default=None),
+        "worst_chain_deg": max((c["rot_deg"] for c in chain), default=None),
+        "worst_chain_pct": max((c["centroid_pct"] for c in chain), default=None),
+    }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--days", type=int, default=10)
-    parser.add_argument("--points", type=int, default=10000, help="points per day")
-    parser.add_argument("--noise-mm", type=float, default=1.0, help="Gaussian point noise [mm]")
-    parser.add_argument("--outliers", type=float, default=0.01, help="outlier fraction")
+    parser.add_argument("--source", choices=("sampled", "trained"), default="sampled")
+    parser.add_argument("--points", type=int, default=10000, help="sampled: points per day")
+    parser.add_argument("--noise-mm", type=float, default=1.0, help="sampled: Gaussian point noise [mm]")
+    parser.add_argument("--outliers", type=float, default=0.01, help="sampled: outlier fraction")
+    parser.add_argument("--res", type=int, nargs=2, default=(320, 256), metavar=("W", "H"),
+                        help="trained: image size [px]")
+    parser.add_argument("--steps", type=int, default=1500, help="trained: training iterations")
+    parser.add_argument("--cap", type=int, default=20000, help="trained: Gaussian cap")
+    parser.add_argument("--work", type=Path, default=Path("/tmp/growsplat_eval_trained"),
+                        help="trained: folder caching the plants and trainings")
+    parser.add_argument("--prepare", action="store_true",
+                        help="trained: only build the cached plants and trainings (e.g. on a GPU machine)")
+    parser.add_argument("--skip", type=int, nargs="*", default=[], help="day indices left out")
     parser.add_argument("--fine", choices=tuple(FINE_METHODS), default=PairConfig.fine)
     parser.add_argument("--level", choices=tuple(LEVELLING), default=PairConfig.level)
     parser.add_argument("--color-weight", type=float, default=PairConfig.color_weight,
                         help="weight of the photometric term in the growth ICP (0: geometry only)")
+    parser.add_argument("--wrong-deg", type=float, default=2.0, help="a pair off by more is a wrong answer")
+    parser.add_argument("--wrong-pct", type=float, default=2.0,
+                        help="a pair off by more [%% of the height, at the centroid] is a wrong answer")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
     results = []
     for seed in args.seeds:
         r = evaluate(seed, args)
+        if r is None:
+            print(f"seed {seed}: trained clouds in {args.work}", flush=True)
+            continue
         results.append(r)
         print(f"seed {seed}: {r['seconds']:.1f} s, heights {r['heights_mm'][0]:.0f}-{r['heights_mm'][-1]:.0f} mm")
-        for p, c in zip(r["pairs"], r["chain"] + [None] * (len(r["pairs"]) - len(r["chain"]))):
+        chain = {c["day"]: c for c in r["chain"]}
+        for p in r["pairs"]:
+            verdict = "ok" if p["ok"] else "FAILED"
+            line = (f"  day {p['day']} -> {p['prev']}: {verdict:6s} conf {p['confidence']:.2f}  "
+                    f"pair {p['rot_deg']:.3f} deg {p['centroid_pct']:.2f} %")
+            if p["day"] in chain:
+                line += f"   chain {chain[p['day']]['rot_deg']:.3f} deg {chain[p['day']]['centroid_pct']:.2f} %"
+            if p["ok"] and p["wrong"]:
+                line += "   WRONG, PASSED"
             if not p["ok"]:
-                print(f"  day {p['day']}: FAILED ({p['reason']})")
-                continue
-            print(f"  day {p['day']} -> {p['prev']}: pair {p['rot_deg']:.3f} deg {p['trans_pct']:.2f} %   "
-                  f"chain {c['rot_deg']:.3f} deg {c['trans_pct']:.2f} %")
-    ok = [p for r in results for p in r["pairs"] if p["ok"]]
-    chain = [c for r in results for c in r["chain"]]
-    failed = sum(not p["ok"] for r in results for p in r["pairs"])
-    if ok:
-        print(f"worst pair {max(p['rot_deg'] for p in ok):.3f} deg / {max(p['trans_pct'] for p in ok):.2f} %, "
-              f"worst chain {max(c['rot_deg'] for c in chain):.3f} deg / {max(c['trans_pct'] for c in chain):.2f} %, "
-              f"{failed} failed")
+                line += f"   ({p['reason']})"
+            print(line)
+    if not results:
+        return
+    s = summary(results)
+    fmt = lambda v, spec: "-" if v is None else format(v, spec)  # noqa: E731
+    print(f"{s['pairs']} pairs: {s['passed']} passed ({s['wrong_passed']} of them wrong), refused "
+          f"{s['right_refused']} right and {s['wrong_refused']} wrong; worst passed pair "
+          f"{fmt(s['worst_pair_deg'], '.3f')} deg / {fmt(s['worst_pair_pct'], '.2f')} %, worst chain "
+          f"{fmt(s['worst_chain_deg'], '.3f')} deg / {fmt(s['worst_chain_pct'], '.2f')} %")
     if args.out:
-        args.out.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "results": results}, indent=1))
+        args.out.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "summary": s,
+                                        "results": results}, indent=1))
 
 
 if __name__ == "__main__":

@@ -14,16 +14,21 @@ def add_parser(subparsers) -> None:
         "align",
         help="register two point clouds of a plant (PLY or x y z [r g b] text, any unit)",
         description="Find the rigid transform mapping SOURCE into TARGET's frame, for two captures of a "
-        "(possibly grown) plant standing upright (+z up, or --up): upright yaw search, coverage score "
-        "(TARGET is taken as the older capture, to be covered by SOURCE), robust multi-scale ICP. All "
-        "lengths scale with the plant, so millimetre and metre data both work. Prints JSON "
-        "{transform (4 x 4 row-major), fitness, inlier_rmse, seconds}; exit code 2 when no candidate "
-        "passes the checks (no transform is printed then).",
+        "(possibly grown) plant in any frames. By default (--level auto) each file is stood on its stem "
+        "fit nearest --up when both files have one (path \"axis\"), else each file's best stem axes "
+        "are paired and the pairing that covers most wins (path \"free\"); then a yaw and shift search "
+        "about the stems scored by how much of TARGET (taken as the older capture) SOURCE covers, and "
+        "robust multi-scale ICP. Rig clouds that share an upright frame can say so with --level "
+        "conveyor or frame. All lengths scale with the plant, so millimetre and metre data both work; "
+        "clouds over 40 000 points are voxel-downsampled first. Prints JSON {transform (4 x 4 "
+        "row-major), fitness, inlier_rmse, confidence, path (the levelling taken), checks, seconds, "
+        "reason}; exit code 2 when the result fails a check (no transform is printed then).",
     )
     p.add_argument("source", type=Path, help="cloud to move (.ply, or .xyz/.xyzrgb/.txt text)")
     p.add_argument("target", type=Path, help="reference cloud (the older capture)")
     p.add_argument("--json", type=Path, default=None, help="also write the result JSON here")
-    add_registration_arguments(p, "growth direction in both clouds' frames (default 0 0 1)")
+    add_registration_arguments(p, "growth direction in both clouds' frames, for --level conveyor, frame, axis "
+                               "and auto (default 0 0 1)", default_level="auto")
     p.set_defaults(func=run)
 
 
@@ -52,10 +57,11 @@ def run(args) -> int:
         print(f"align: {error}", file=sys.stderr)
         return 1
     if not result.ok:
-        print(f"align: no candidate passed the checks: {result.reason}. Check --up (the growth direction "
-              "in the files' frames) and that both files show the same plant.", file=sys.stderr)
+        hint = "that both files show the same plant" if config.level in ("free", "auto") else \
+            "--up (the growth direction in the files' frames), --level free, and that both files show the same plant"
+        print(f"align: the registration failed its checks ({result.reason}). Check {hint}.", file=sys.stderr)
         return 2
-    out = {k: v for k, v in result.to_json().items() if k in ("transform", "fitness", "inlier_rmse", "seconds")}
+    out = {k: v for k, v in result.to_json().items() if k != "ok"}
     print(json.dumps(out, indent=2))
     if args.json is not None:
         write_json(args.json, out)

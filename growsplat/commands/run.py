@@ -44,10 +44,11 @@ def config_from_args(args, base=None):
 def print_table(records) -> None:
     """The final per-day table."""
     fmt = lambda v, spec: "-" if v is None else format(v, spec)  # noqa: E731
-    print(f"{'date':<10}  {'status':<22} {'PSNR dB':>7} {'gauss':>7} {'fitness':>7} {'RMSE mm':>7} {'height cm':>9}")
+    print(f"{'date':<10}  {'status':<22} {'PSNR dB':>7} {'gauss':>7} {'fitness':>7} {'conf.':>5} {'RMSE mm':>7} "
+          f"{'height cm':>9}")
     for r in records:
         print(f"{r.date:<10}  {r.status:<22} {fmt(r.psnr_heldout_db, '7.2f')} {fmt(r.num_gaussians, '7d')} "
-              f"{fmt(r.registration_fitness, '7.3f')} "
+              f"{fmt(r.registration_fitness, '7.3f')} {fmt(r.registration_confidence, '5.2f')} "
               f"{fmt(None if r.registration_rmse_m is None else r.registration_rmse_m * 1e3, '7.2f')} "
               f"{fmt(None if r.plant_height_m is None else r.plant_height_m * 100, '9.1f')}")  # fmt: skip
     for r in records:

@@ -23,6 +23,10 @@ older plant is, roughly, part of the newer one. So:
 
 All radii and voxel sizes are fractions of the plant size, so millimetre and metre data behave
 the same.
+
+:func:`global_register` is the search for clouds that share no frame at all: the same two stages
+and score over rotations of every direction and yaw (a grid in the clouds' principal bases) with
+the centroids on each other, refined in all six degrees of freedom.
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ import numpy as np
 from growsplat.cloud import Cloud
 from growsplat.geometry import invert_transform, make_transform, rot_z, rotation_angle_deg, rotation_to_z
 from growsplat.register.fine import ICPCriteria, PreparedTarget, icp_batch, with_normals
-from growsplat.register.frame import PlantFrame, plant_frame
+from growsplat.register.frame import PlantFrame, plant_frame, principal_axes
 from growsplat.register.knn import voxel_downsample
 from growsplat.register.result import RegistrationResult
 
@@ -148,6 +152,30 @@ def distinct_best(poses: np.ndarray, scores: np.ndarray, keep: int, distinct_deg
     return chosen
 
 
+def coverage_needed(score: float, runner_up: float, config: CoarseConfig) -> float:
+    """The coverage a winner needs: ``min_score``, or ``min_score / min_margin ** 2`` when it is at
+    least ``min_margin`` times the runner-up's (it stands out where fast growth moved much of the
+    older plant beyond the score radius)."""
+    stands_out = score >= config.min_margin * runner_up
+    return config.min_score / config.min_margin**2 if stands_out else config.min_score
+
+
+def refine_to_convergence(moving: Cloud, fixed: Cloud, poses: np.ndarray, size: float, config: CoarseConfig,
+                          device: str, dofs: tuple[int, ...] | None):
+    """The search's second stage: ``poses`` refined to convergence at the mid voxel and distance.
+
+    Returns (poses (H, 4, 4), coverage at ``score_radius`` per pose, the ICP results)."""
+    mid_voxel = config.mid_voxel * size
+    m_mid = voxel_downsample(moving, mid_voxel)
+    f_mid = PreparedTarget(with_normals(voxel_downsample(fixed, mid_voxel), 2.5 * mid_voxel, device), device)
+    distance = config.mid_distance * size
+    converged = ICPCriteria(max_iteration=60, max_step=1e-5 * size, step_radius=size / 2)
+    refined = icp_batch(m_mid, f_mid, poses, distance, kernel="tukey", kernel_k=distance,
+                        criteria=converged, device=device, dofs=dofs)
+    final = np.stack([r.T_target_source for r in refined])
+    return final, coverage(m_mid, f_mid, final, config.score_radius * size), refined
+
+
 def coarse_register(moving: Cloud, fixed: Cloud, config: CoarseConfig = CoarseConfig(), device: str = "cpu",
                     rng: np.random.Generator | None = None) -> RegistrationResult:
     """T_fixed_moving of the older day (``moving``) onto the newer day (``fixed``), not yet fine-tuned.
@@ -189,29 +217,76 @@ def coarse_register(moving: Cloud, fixed: Cloud, config: CoarseConfig = CoarseCo
     scores = np.where(allowed, scores, -1.0)
     best = distinct_best(poses, scores, config.keep, config.distinct_deg)
 
-    mid_voxel = config.mid_voxel * size
-    m_mid = voxel_downsample(moving, mid_voxel)
-    f_mid = PreparedTarget(with_normals(voxel_downsample(fixed, mid_voxel), 2.5 * mid_voxel, device), device)
-    distance = config.mid_distance * size
-    converged = ICPCriteria(max_iteration=60, max_step=1e-5 * size, step_radius=size / 2)
-    refined = icp_batch(m_mid, f_mid, poses[best], distance, kernel="tukey", kernel_k=distance,
-                        criteria=converged, device=device, dofs=yaw_and_shift)
-    final = np.stack([r.T_target_source for r in refined])
-    final_scores = coverage(m_mid, f_mid, final, config.score_radius * size)
+    final, final_scores, refined = refine_to_convergence(moving, fixed, poses[best], size, config, device,
+                                                         yaw_and_shift)
     order = np.argsort(-final_scores, kind="stable")
     back = lambda T: invert_transform(R_up) @ T @ R_up  # noqa: E731
     candidates = [
         {"source": sources[best[i]], "coarse_score": float(scores[best[i]]), "score": float(final_scores[i]),
-         "T": back(final[i]).tolist()}
+         "allowed": bool(allowed[best[i]]), "T": back(final[i]).tolist()}
         for i in order
     ]
     winner = order[0]
     score = float(final_scores[winner])
     runner_up = float(final_scores[order[1]]) if len(order) > 1 else 0.0
-    distinct = score >= config.min_margin * runner_up and score >= config.min_score / config.min_margin**2
-    ok = bool((score >= config.min_score or distinct) and allowed[best[winner]])
+    needed = coverage_needed(score, runner_up, config)
+    ok = bool(score >= needed and allowed[best[winner]])
     reason = "" if ok else (
-        f"best candidate covers {score:.2f} of the older cloud (needs {config.min_score:.2f}, or "
-        f"{config.min_margin:g}x the runner-up's {runner_up:.2f}) or moves the stem base beyond the temporal bound")
+        f"best candidate covers {score:.2f} of the older cloud (needs {needed:.2f}: {config.min_score:.2f}, or "
+        f"{config.min_score / config.min_margin**2:.2f} at {config.min_margin:g}x the runner-up's {runner_up:.2f}) "
+        "or moves the stem base beyond the temporal bound")
     return RegistrationResult(back(final[winner]), float(final_scores[winner]), float(refined[winner].inlier_rmse),
                               time.perf_counter() - start, ok, reason, candidates=candidates)
+
+
+def rotation_grid(directions: int, yaws: int) -> np.ndarray:
+    """(directions * yaws, 3, 3) rotations: +z turned to each of ``directions`` Fibonacci-sphere
+    directions after a turn about z by each of ``yaws`` equal steps (a near-uniform SO(3) grid)."""
+    i = np.arange(directions) + 0.5
+    cos_t, phi = 1.0 - 2.0 * i / directions, np.pi * (1.0 + 5.0**0.5) * i
+    sin_t = np.sqrt(1.0 - cos_t**2)
+    dirs = np.stack([np.cos(phi) * sin_t, np.sin(phi) * sin_t, cos_t], axis=1)
+    return np.stack([rotation_to_z(d).T @ rot_z(y) for d in dirs
+                     for y in np.linspace(0.0, 2.0 * np.pi, yaws, endpoint=False)])
+
+
+@dataclass(frozen=True)
+class GlobalConfig:
+    """The grid of :func:`global_register`: ``directions`` x ``yaws`` rotations (60 x 12: no
+    rotation is more than ~21 deg from one, inside the coarse ICP's reach at 1/8 of the size)."""
+
+    directions: int = 60
+    yaws: int = 12
+
+
+def global_register(moving: Cloud, fixed: Cloud, config: CoarseConfig = CoarseConfig(),
+                    grid: GlobalConfig = GlobalConfig(), device: str = "cpu") -> RegistrationResult:
+    """T_fixed_moving of the older day (``moving``) onto the newer (``fixed``) in unrelated frames.
+
+    Hypotheses B_f S B_m^T for each grid rotation S (B: the signed principal axes, so the set moves
+    with either cloud) with the centroids on each other; then :func:`coarse_register`'s two ICP
+    stages and coverage score in six degrees of freedom. The result's ``ok`` is always True (no
+    temporal bound applies between files; register.pair judges the coverage).
+    """
+    start = time.perf_counter()
+    size = float(np.linalg.norm(np.percentile(moving.points, 99, axis=0) - np.percentile(moving.points, 1, axis=0)))
+    c_m, c_f = moving.points.mean(axis=0), fixed.points.mean(axis=0)
+    B_m, B_f = principal_axes(moving.points), principal_axes(fixed.points)
+    rotations = B_f @ rotation_grid(grid.directions, grid.yaws) @ B_m.T
+    poses = np.stack([make_transform(R, c_f - R @ c_m) for R in rotations])
+    coarse_voxel = config.coarse_voxel * size
+    m_coarse = voxel_downsample(moving, coarse_voxel)
+    target = PreparedTarget(with_normals(voxel_downsample(fixed, coarse_voxel), 2.5 * coarse_voxel, device), device)
+    distance = config.coarse_distance * size
+    refined = icp_batch(m_coarse, target, poses, distance, kernel="tukey", kernel_k=distance,
+                        criteria=ICPCriteria(max_iteration=20), device=device)
+    poses = np.stack([r.T_target_source for r in refined])
+    scores = coverage(m_coarse, target, poses, 2 * config.score_radius * size)
+    best = distinct_best(poses, scores, config.keep, config.distinct_deg)
+    final, final_scores, refined = refine_to_convergence(moving, fixed, poses[best], size, config, device, None)
+    order = np.argsort(-final_scores, kind="stable")
+    candidates = [{"source": "grid", "coarse_score": float(scores[best[i]]), "score": float(final_scores[i]),
+                   "allowed": True, "T": final[i].tolist()} for i in order]
+    winner = order[0]
+    return RegistrationResult(final[winner], float(final_scores[winner]), float(refined[winner].inlier_rmse),
+                              time.perf_counter() - start, True, "", candidates=candidates)

@@ -26,7 +26,11 @@ class SplatFilter:
 
     max_scale / min_scale bound every standard deviation; max_needle is the largest over the
     middle scale (a needle is long in one axis only; the largest over the smallest would also
-    remove the flat discs that make up a surface); min_opacity drops near-transparent splats;
+    remove the flat discs that make up a surface); min_opacity drops near-transparent splats,
+    at twice the opacity under which MCMC relocates a Gaussian as dead (ReconConfig.min_opacity):
+    a short or low-resolution training leaves thin parts (the stem) as many faint splats, and a
+    threshold of 0.1 removed 93 % of a 1500-step 320 x 256 px day, the stem below 5 cm with it
+    (registration on 15 such plants: 0 of 45 pairs right at 0.1, 43 at 0.01; BENCHMARKS.md);
     isolation drops splats whose mean distance to their 8 nearest splats exceeds that many times
     the median (floaters far from the surface).
     """
@@ -34,7 +38,7 @@ class SplatFilter:
     max_scale: float = 0.05
     min_scale: float = 1e-6
     max_needle: float = 10.0
-    min_opacity: float = 0.1
+    min_opacity: float = 0.01
     min_quat_norm: float = 1e-6
     isolation: float = 3.0
 

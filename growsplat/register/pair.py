@@ -1,30 +1,58 @@
-"""Register one capture day to the previous one: coarse search, then multi-scale robust ICP.
+"""Register one capture day to the previous one: coarse search, multi-start robust ICP, checks.
 
 ``register_pair(newer, older)`` returns T_older_newer (for day k: T_prev_k). Internally the older
 cloud is the one that moves: its surfaces should all be found in the newer plant, while the newer
 plant's extra leaves have no partner and fall outside the robust kernel.
+
+A result is ``ok`` only when every check of :class:`PairChecks` holds (the coarse winner stands out
+or covers enough of the older plant, the fine step found partners for the older plant and did not
+run away from the coarse answer, the older stem base lands on the newer one); ``reason`` names the
+failed checks with their values, and ``confidence`` says how far the answer stands above the
+alternatives the search saw (see :func:`confidence`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from growsplat.cloud import Cloud
-from growsplat.geometry import invert_transform
-from growsplat.register.coarse import CoarseConfig, coarse_register
+from growsplat.geometry import invert_transform, make_transform, rot_z
+from growsplat.register.coarse import CoarseConfig, coarse_register, coverage_needed, global_register
 from growsplat.register.fine import GrowthModel, ICPCriteria, ICPLevel, kiss_icp, multiscale_icp
-from growsplat.register.frame import PlantFrame, across_basis, plant_frame, stem_frame_near
-from growsplat.register.knn import remove_outliers
+from growsplat.register.frame import GOOD_STEM_SCORE, PlantFrame, across_basis, plant_frame, stem_frame_near
+from growsplat.register.knn import remove_outliers, voxel_downsample
 from growsplat.register.methods import FINE_METHODS, LEVELLING
 from growsplat.register.result import RegistrationResult
 
 
 @dataclass(frozen=True)
+class PairChecks:
+    """What a registration must satisfy to be ``ok``; lengths are fractions of the plant size.
+
+    ``min_fitness``: fraction of the older plant with a partner in the newer one within the finest
+    level's distance (0 is no registration). ``max_shift`` bounds two distances on a rig (levels
+    "conveyor" and "frame", the stem base seen by every camera): how far the fine step may move the
+    older stem base from where the coarse answer put it (further, it followed growth instead of the
+    plant), and how far across the newer stem the moved older stem base may land (the pot stands
+    where it stood). ``max_shift_files`` is the same bound for files from unrelated captures
+    (levels "axis", "free", "auto"), whose stem bases and axes are fitted to partial views (the pot
+    hides the base) and whose tilt the fine step corrects.
+    BENCHMARKS.md has the values these were set from (right and wrong answers on trained, sampled
+    and real clouds).
+    """
+
+    min_fitness: float = 0.3
+    max_shift: float = 0.05
+    max_shift_files: float = 0.15
+
+
+@dataclass(frozen=True)
 class PairConfig:
-    """Coarse search settings, the fine method and its levels.
+    """Coarse search settings, the fine method and its levels, the checks.
 
     ``fine``: "growth" (default) solves the upright motion (below) with each azimuth sector's
     in-plane growth as nuisance (``sectors``, stem within ``stem_radius`` sizes of the axis) and,
@@ -37,10 +65,22 @@ class PairConfig:
     base keeps its height: the upright motion is yaw about the axis and a shift across it. "frame":
     the axis is ``coarse.up``, the height free (yaw and a 3D shift). "axis": each plant's stem axis
     is fitted (the fit nearest ``coarse.up`` among those the points give, frame.stem_frame_near; or
-    the best of every principal axis when it is None: clouds in arbitrary frames), the relative
-    tilt taken from the two fits, yaw and a 3D shift solved.
+    the best of every principal axis when it is None), the relative tilt taken from the two fits,
+    yaw and a 3D shift solved. "free": no shared frame at all (files from unrelated captures): a
+    search over every rotation (coarse.global_register) and robust 6-DoF point-to-plane ICP (no
+    stem axis, so no growth nuisance: the answer carries growth's bias, BENCHMARKS.md).
+    "auto": "axis" when both clouds have a good stem fit (frame.GOOD_STEM_SCORE) within
+    ``auto_max_deg`` of ``coarse.up`` and its answer passes the checks, else "free" (the result's
+    ``path`` says which).
     ``levels``: (voxel, correspondence distance) as fractions of the plant size, coarse to fine;
     each level iterates until a step moves the plant by less than ``step_tolerance`` sizes.
+    ``fine_starts_deg``: the fine step runs from the coarse answer turned by each of these yaws
+    about the stem, and the start that ends with the highest fitness wins (a single start stalls
+    in the local minimum of a leaf that grew across the coarse answer).
+    ``max_points``: larger clouds are voxel-downsampled to at most this many points first (a
+    laser scan of 300k points then registers in seconds; the finest level's voxel is 1/200 of the
+    plant, coarser than the downsampling); between files (levels "axis", "free", "auto") the stem
+    fits that give the plant frames take at most ``frame_points``.
     """
 
     coarse: CoarseConfig = field(default_factory=CoarseConfig)
@@ -53,6 +93,11 @@ class PairConfig:
     sectors: int = 12
     stem_radius: float = 1.0 / 25.0
     color_weight: float = 3.0
+    fine_starts_deg: tuple[float, ...] = (0.0, -5.0, 5.0)
+    auto_max_deg: float = 40.0
+    max_points: int = 40_000
+    frame_points: int = 10_000
+    checks: PairChecks = field(default_factory=PairChecks)
 
 
 def register_pair(newer: Cloud, older: Cloud, config: PairConfig = PairConfig(), device: str = "cpu",
@@ -62,45 +107,178 @@ def register_pair(newer: Cloud, older: Cloud, config: PairConfig = PairConfig(),
         raise ValueError(f"unknown fine method {config.fine!r}; choose one of {tuple(FINE_METHODS)}")
     if config.level not in LEVELLING:
         raise ValueError(f"unknown levelling {config.level!r}; choose one of {tuple(LEVELLING)}")
-    if config.level != "axis" and config.coarse.up is None:
-        raise ValueError(f"level {config.level!r} takes the growth axis from coarse.up; give it, or use level 'axis'")
+    if config.level in ("conveyor", "frame") and config.coarse.up is None:
+        raise ValueError(f"level {config.level!r} takes the growth axis from coarse.up; give it, or use level 'free'")
     start = time.perf_counter()
-    older = remove_outliers(older.require_points("older cloud", 50), device=device)
-    newer = remove_outliers(newer.require_points("newer cloud", 50), device=device)
+    older = remove_outliers(downsampled(older.require_points("older cloud", 50), config.max_points), device=device)
+    newer = remove_outliers(downsampled(newer.require_points("newer cloud", 50), config.max_points), device=device)
     # Everything below runs in each plant's own frame (stem base at the origin, axis +z, yaw
     # reference from the points), so the answer does not depend on how either cloud was placed.
+    # Between files the stem fits run on fewer points, for speed; on a rig the growth step's sectors
+    # turn about the fitted stem, whose precision the full cloud gives (0.39 % -> 0.63 % of the height
+    # on the 10-day chain test with 10 000 of its 20 000 points).
+    rig = config.level in ("conveyor", "frame")
+    fit = (lambda c: c) if rig else (lambda c: downsampled(c, config.frame_points))  # noqa: E731
+    path, frames = plant_frames(fit(older), fit(newer), config, device)
+    if frames is None:
+        return register_free(older, newer, config, device, start)
+    result = register_in_frames(older, newer, frames, path, config, device, rng, start)
+    if config.level != "auto" or result.ok:
+        return result
+    # A leaf seen edge-on can pass for a stem near --up: the frame-free search decides then.
+    free = register_free(older, newer, config, device, start)
+    if not free.ok:
+        free.reason = f"path axis: {result.reason}; path free: {free.reason}"
+    return free
+
+
+def register_in_frames(older: Cloud, newer: Cloud, frames: tuple[np.ndarray, np.ndarray], path: str,
+                       config: PairConfig, device: str, rng: np.random.Generator | None,
+                       start: float) -> RegistrationResult:
+    """Coarse search, fine step and checks between the two plant frames ``frames``."""
+    rig = path in ("conveyor", "frame")
+    keep_height = path == "conveyor"
+    upright = CoarseConfig(**{**config.coarse.__dict__, "up": (0.0, 0.0, 1.0), "fixed_height": keep_height})
+    C_o, C_n = frames
+    older, newer = older.transformed(invert_transform(C_o)), newer.transformed(invert_transform(C_n))
+    coarse = coarse_register(older, newer, upright, device, rng)
+    size = coarse_size(older)
+    # Rig levels know the growth axis; between files it comes from two stem fits, whose relative
+    # tilt is only as good as the stems, so the fine step solves the tilt too.
+    dofs = ((2, 3, 4) if keep_height else (2, 3, 4, 5)) if rig else None
+    fine = fine_register(older, newer, coarse.T_target_source, size, config, dofs, device)
+    checks = pair_checks(coarse, fine.T_target_source, fine.fitness, size, config, rig=rig)
+    return finished(fine, coarse, checks, C_o, C_n, path, start)
+
+
+def register_free(older: Cloud, newer: Cloud, config: PairConfig, device: str, start: float) -> RegistrationResult:
+    """Level "free": :func:`coarse.global_register`, then robust 6-DoF ICP, about the centroids."""
+    C_o = make_transform(np.eye(3), older.points.mean(axis=0))
+    C_n = make_transform(np.eye(3), newer.points.mean(axis=0))
+    older, newer = older.transformed(invert_transform(C_o)), newer.transformed(invert_transform(C_n))
+    coarse = global_register(older, newer, config.coarse, device=device)
+    size = coarse_size(older)
+    method = "point_to_plane" if config.fine in ("growth", "upright") else config.fine
+    single = dataclasses.replace(config, fine=method, fine_starts_deg=(0.0,))
+    fine = fine_register(older, newer, coarse.T_target_source, size, single, None, device)
+    checks = pair_checks(coarse, fine.T_target_source, fine.fitness, size, config, rig=False, base=False)
+    return finished(fine, coarse, checks, C_o, C_n, "free", start)
+
+
+def finished(fine: RegistrationResult, coarse: RegistrationResult, checks: dict, C_o: np.ndarray, C_n: np.ndarray,
+             path: str, start: float) -> RegistrationResult:
+    """The result in the clouds' own frames (T_older_newer), judged by ``checks``."""
+    failed = [f"{name} {c['value']:.3g} (limit {c['limit']:.3g})" for name, c in checks.items() if not c["ok"]]
+    reason = "" if not failed else "failed checks: " + ", ".join(failed)
+    T_newer_older = C_n @ fine.T_target_source @ invert_transform(C_o)
+    return RegistrationResult(
+        invert_transform(T_newer_older), fine.fitness, fine.inlier_rmse, time.perf_counter() - start,
+        not failed, reason, fine.iterations, coarse.candidates, confidence(coarse, fine.fitness), path, checks)
+
+
+def downsampled(cloud: Cloud, max_points: int) -> Cloud:
+    """The cloud voxel-downsampled to at most ``max_points`` (voxels from 1/400 of its size up)."""
+    if len(cloud) <= max_points:
+        return cloud
+    voxel = coarse_size(cloud) / 400.0
+    out = voxel_downsample(cloud, voxel)
+    while len(out) > max_points:
+        voxel *= 1.25
+        out = voxel_downsample(cloud, voxel)
+    return out
+
+
+def plant_frames(older: Cloud, newer: Cloud, config: PairConfig,
+                 device: str) -> tuple[str, tuple[np.ndarray, np.ndarray] | None]:
+    """(the levelling taken, (T_older_plant, T_newer_plant) or None for level "free")."""
+    level = config.level
+    if level == "auto":
+        up = np.asarray(config.coarse.up if config.coarse.up is not None else (0.0, 0.0, 1.0), dtype=np.float64)
+        up /= np.linalg.norm(up)
+        near = [stem_frame_near(c, up, config.auto_max_deg, device) for c in (older, newer)]
+        upright = all(f.score >= GOOD_STEM_SCORE and np.degrees(np.arccos(np.clip(f.axis @ up, -1.0, 1.0)))
+                      <= config.auto_max_deg for f in near)
+        if upright:
+            return "axis", (near[0].T_cloud_plant(), near[1].T_cloud_plant())
+        level = "free"
+    if level == "free":
+        return level, None
     C_o, C_n = canonical_frame(older, config, device), canonical_frame(newer, config, device)
-    keep_height = config.level == "conveyor"
-    if keep_height:
+    if level == "conveyor":
         # The newer frame's origin at the older base's height: the estimated bases scatter by
         # about a millimetre in height (the lowest stem points), the pot's height does not.
         up = C_o[:3, 2]
         C_n[:3, 3] += ((C_o[:3, 3] - C_n[:3, 3]) @ up) * up
-    older, newer = older.transformed(invert_transform(C_o)), newer.transformed(invert_transform(C_n))
-    upright = CoarseConfig(**{**config.coarse.__dict__, "up": (0.0, 0.0, 1.0), "fixed_height": keep_height})
-    coarse = coarse_register(older, newer, upright, device, rng)
-    size = coarse_size(older)
+    return level, (C_o, C_n)
+
+
+def fine_register(older: Cloud, newer: Cloud, T_coarse: np.ndarray, size: float, config: PairConfig,
+                  upright_dofs: tuple[int, ...] | None, device: str) -> RegistrationResult:
+    """The fine step from each start of ``config.fine_starts_deg``; the fittest result (plant frames).
+
+    ``upright_dofs``: the motion entries the "upright" and "growth" steps solve (None: all six)."""
     if config.fine == "kiss":
         voxel, distance = config.levels[-1]
-        fine = kiss_icp(older, newer, coarse.T_target_source, distance * size, voxel * size)
-    else:
-        criteria = ICPCriteria(config.max_iteration, max_step=config.step_tolerance * size, step_radius=size / 2)
-        levels = [ICPLevel(v * size, d * size, criteria) for v, d in config.levels]
-        method = "point_to_plane" if config.fine == "upright" else config.fine
-        upright_dofs = (2, 3, 4) if keep_height else (2, 3, 4, 5)
-        dofs = upright_dofs if config.fine in ("upright", "growth") else None
-        coloured = older.colors is not None and newer.colors is not None
-        growth = GrowthModel(config.sectors, config.stem_radius * size, config.color_weight if coloured else 0.0)
-        fine = multiscale_icp(older, newer, coarse.T_target_source, levels, method=method,
-                              kernel=config.kernel, device=device, dofs=dofs, growth=growth)
-    T_newer_older = C_n @ fine.T_target_source @ invert_transform(C_o)
-    return RegistrationResult(
-        invert_transform(T_newer_older), fine.fitness, fine.inlier_rmse, time.perf_counter() - start,
-        coarse.ok, coarse.reason, fine.iterations, coarse.candidates)
+        return kiss_icp(older, newer, T_coarse, distance * size, voxel * size)
+    criteria = ICPCriteria(config.max_iteration, max_step=config.step_tolerance * size, step_radius=size / 2)
+    levels = [ICPLevel(v * size, d * size, criteria) for v, d in config.levels]
+    method = "point_to_plane" if config.fine == "upright" else config.fine
+    dofs = upright_dofs if config.fine in ("upright", "growth") else None
+    coloured = older.colors is not None and newer.colors is not None
+    growth = GrowthModel(config.sectors, config.stem_radius * size, config.color_weight if coloured else 0.0)
+    base = T_coarse[:3, 3]  # where the coarse answer puts the older stem base
+    best = None
+    for yaw in config.fine_starts_deg:
+        turn = make_transform(rot_z(np.radians(yaw)), base - rot_z(np.radians(yaw)) @ base)
+        result = multiscale_icp(older, newer, turn @ T_coarse, levels, method=method, kernel=config.kernel,
+                                device=device, dofs=dofs, growth=growth)
+        if best is None or result.fitness > best.fitness:
+            best = result
+    return best
+
+
+def pair_checks(coarse: RegistrationResult, T_fine: np.ndarray, fitness: float, size: float,
+                config: PairConfig, rig: bool, base: bool = True) -> dict[str, dict]:
+    """{check: {value, limit, ok}} of a result in the plant frames (both stem bases at the origin,
+    stems along z; ``base`` False: centroids at the origin, no stems, so no "base_offset");
+    ``rig``: the clouds come from one rig (PairChecks.max_shift).
+
+    "coverage": the coarse winner's coverage of the older plant, at least coarse.coverage_needed;
+    "temporal_bound": the winner keeps the tilt and the shift within CoarseConfig's bounds.
+    """
+    checks = config.checks
+    scores = sorted((c["score"] for c in coarse.candidates), reverse=True) + [0.0]
+    needed = coverage_needed(scores[0], scores[1], config.coarse)
+    limit = checks.max_shift if rig else checks.max_shift_files
+    values = {
+        "coverage": (scores[0], needed, scores[0] >= needed),
+        "temporal_bound": (float(coarse.candidates[0]["allowed"]), 1.0, coarse.candidates[0]["allowed"]),
+        "fitness": (fitness, checks.min_fitness, fitness >= checks.min_fitness),
+        "fine_shift": (np.linalg.norm(T_fine[:3, 3] - coarse.T_target_source[:3, 3]) / size, limit),
+    }
+    if base:
+        values["base_offset"] = (np.linalg.norm(T_fine[:2, 3]) / size, limit)
+    out = {}
+    for name, (value, limit, *ok) in values.items():
+        out[name] = {"value": float(value), "limit": float(limit), "ok": bool(ok[0] if ok else value <= limit)}
+    return out
+
+
+def confidence(coarse: RegistrationResult, fitness: float) -> float:
+    """(1 - runner-up's coverage / winner's) x fitness, in [0, 1].
+
+    1: the answer covers the older plant and no other pose the search saw comes near it; 0: a
+    distinct pose covers as much (a symmetric or featureless plant), or nothing found a partner.
+    """
+    scores = sorted((c["score"] for c in coarse.candidates), reverse=True)
+    if not scores or scores[0] <= 0:
+        return 0.0
+    runner_up = scores[1] if len(scores) > 1 else 0.0
+    return float(np.clip((1.0 - runner_up / scores[0]) * fitness, 0.0, 1.0))
 
 
 def canonical_frame(cloud: Cloud, config: PairConfig, device: str = "cpu") -> np.ndarray:
-    """T_cloud_plant of the cloud's plant frame (see PairConfig.level)."""
+    """T_cloud_plant of the cloud's plant frame (see PairConfig.level; not "free")."""
     hint = None if config.coarse.up is None else np.asarray(config.coarse.up, dtype=np.float64)
     if config.level == "axis":
         frame = plant_frame(cloud, None, device) if hint is None else stem_frame_near(cloud, hint, device=device)

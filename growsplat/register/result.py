@@ -14,7 +14,10 @@ class RegistrationResult:
     fitness: fraction of the evaluated points with a correspondence closer than the threshold;
     inlier_rmse: RMS distance of those correspondences [cloud units]; seconds: wall time;
     ok: whether the result passed every check, ``reason`` saying why not; iterations: ICP
-    iterations (0 for non-iterative steps); candidates: per-hypothesis diagnostics of a search.
+    iterations (0 for non-iterative steps); candidates: per-hypothesis diagnostics of a search;
+    confidence: 0..1, how far the answer stands above the alternatives (register.pair.confidence);
+    path: which levelling the registration took (PairConfig.level); checks: {name: {value, limit,
+    ok}} of every check it was judged by (register.pair.PairChecks).
     """
 
     T_target_source: np.ndarray
@@ -25,6 +28,9 @@ class RegistrationResult:
     reason: str = ""
     iterations: int = 0
     candidates: list[dict] = field(default_factory=list)
+    confidence: float = 0.0
+    path: str = ""
+    checks: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         """The JSON form used by ``growsplat align``: transform row-major, plain floats."""
@@ -34,5 +40,8 @@ class RegistrationResult:
             "inlier_rmse": float(self.inlier_rmse),
             "seconds": float(self.seconds),
             "ok": bool(self.ok),
+            "confidence": float(self.confidence),
             "reason": self.reason,
+            "path": self.path,
+            "checks": self.checks,
         }

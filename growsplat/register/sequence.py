@@ -35,6 +35,8 @@ class DayPose:
     seconds: float
     ok: bool
     reason: str = ""
+    confidence: float = 1.0
+    checks: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -51,7 +53,7 @@ class Sequence:
             "days": [
                 {"date": d.name, "prev": d.prev, "T_prev_k": mat(d.T_prev_k), "T_W_k": mat(d.T_W_k),
                  "fitness": d.fitness, "inlier_rmse": d.inlier_rmse, "seconds": d.seconds, "ok": d.ok,
-                 "reason": d.reason}
+                 "confidence": d.confidence, "reason": d.reason, "checks": d.checks}
                 for d in self.days
             ],
         }
@@ -74,7 +76,7 @@ def register_sequence(clouds: list[Cloud], names: list[str], config: PairConfig 
     for k in range(1, len(clouds)):
         result = register_pair(clouds[k], clouds[good], config, device, rng)
         pose = DayPose(names[k], names[good], result.T_target_source, None, result.fitness, result.inlier_rmse,
-                       result.seconds, result.ok, result.reason)
+                       result.seconds, result.ok, result.reason, result.confidence, result.checks)
         if result.ok:
             pose.T_W_k = seq.days[good].T_W_k @ result.T_target_source
             good = k
