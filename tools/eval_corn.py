@@ -4,7 +4,8 @@ The plants: corn_plant01 (three dates) and corn_plants_04_12 (plants 4 and 12, t
 every capture in its own frame; files named ``[PLANT_]YYYY-MM-DD.xyzrgb`` (one plant per prefix).
 For each consecutive pair of a plant (newer -> older) the newer cloud is re-placed at random ``--trials``
 times (yaw uniform in +-180 deg, tilt up to ``--tilt-deg`` about a random horizontal axis, a
-horizontal shift up to ``--shift`` plant sizes) and registered back; each answer is mapped to
+horizontal shift up to ``--shift`` plant sizes) and registered back with `align`'s defaults (level
+"auto", or ``--level``); each answer is mapped to
 the original newer frame (T_older_newer = T_est @ T_place). There is no ground truth, so the figure
 is consistency: the fraction of trials that agree (within ``--deg`` degrees and ``--pct`` % of the
 plant height) with the answer most trials agree with. The same trials go through Open3D's standard

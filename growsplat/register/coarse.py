@@ -152,6 +152,17 @@ def distinct_best(poses: np.ndarray, scores: np.ndarray, keep: int, distinct_deg
     return chosen
 
 
+def runner_up_score(candidates: list[dict], distinct_deg: float) -> float:
+    """The best score among the candidates (best first) that ended ``distinct_deg`` or more from the
+    winner: hypotheses distinct at the start can converge onto the winner, and are not a rival."""
+    if not candidates:
+        return 0.0
+    R = np.asarray(candidates[0]["T"])[:3, :3]
+    rivals = [c["score"] for c in candidates[1:]
+              if rotation_angle_deg(R.T @ np.asarray(c["T"])[:3, :3]) >= distinct_deg]
+    return float(max(rivals, default=0.0))
+
+
 def coverage_needed(score: float, runner_up: float, config: CoarseConfig) -> float:
     """The coverage a winner needs: ``min_score``, or ``min_score / min_margin ** 2`` when it is at
     least ``min_margin`` times the runner-up's (it stands out where fast growth moved much of the
@@ -228,7 +239,7 @@ def coarse_register(moving: Cloud, fixed: Cloud, config: CoarseConfig = CoarseCo
     ]
     winner = order[0]
     score = float(final_scores[winner])
-    runner_up = float(final_scores[order[1]]) if len(order) > 1 else 0.0
+    runner_up = runner_up_score(candidates, config.distinct_deg)
     needed = coverage_needed(score, runner_up, config)
     ok = bool(score >= needed and allowed[best[winner]])
     reason = "" if ok else (

@@ -21,7 +21,13 @@ import numpy as np
 
 from growsplat.cloud import Cloud
 from growsplat.geometry import invert_transform, make_transform, rot_z
-from growsplat.register.coarse import CoarseConfig, coarse_register, coverage_needed, global_register
+from growsplat.register.coarse import (
+    CoarseConfig,
+    coarse_register,
+    coverage_needed,
+    global_register,
+    runner_up_score,
+)
 from growsplat.register.fine import GrowthModel, ICPCriteria, ICPLevel, kiss_icp, multiscale_icp
 from growsplat.register.frame import GOOD_STEM_SCORE, PlantFrame, across_basis, plant_frame, stem_frame_near
 from growsplat.register.knn import remove_outliers, voxel_downsample
@@ -136,19 +142,20 @@ def register_in_frames(older: Cloud, newer: Cloud, frames: tuple[np.ndarray, np.
                        config: PairConfig, device: str, rng: np.random.Generator | None,
                        start: float) -> RegistrationResult:
     """Coarse search, fine step and checks between the two plant frames ``frames``."""
-    rig = path in ("conveyor", "frame")
     keep_height = path == "conveyor"
     upright = CoarseConfig(**{**config.coarse.__dict__, "up": (0.0, 0.0, 1.0), "fixed_height": keep_height})
     C_o, C_n = frames
     older, newer = older.transformed(invert_transform(C_o)), newer.transformed(invert_transform(C_n))
     coarse = coarse_register(older, newer, upright, device, rng)
     size = coarse_size(older)
-    # Rig levels know the growth axis; between files it comes from two stem fits, whose relative
-    # tilt is only as good as the stems, so the fine step solves the tilt too.
+    # Rig levels know the growth axis. Between files it comes from two stem fits, whose relative
+    # tilt is only as good as the stems (a petiole taken for the stem: 13 deg off; a laser scan
+    # without growth: up to 4.8 deg), so the fine step solves the tilt too (BENCHMARKS.md).
+    rig = path in ("conveyor", "frame")
     dofs = ((2, 3, 4) if keep_height else (2, 3, 4, 5)) if rig else None
     fine = fine_register(older, newer, coarse.T_target_source, size, config, dofs, device)
     checks = pair_checks(coarse, fine.T_target_source, fine.fitness, size, config, rig=rig)
-    return finished(fine, coarse, checks, C_o, C_n, path, start)
+    return finished(fine, coarse, checks, C_o, C_n, path, start, config.coarse.distinct_deg)
 
 
 def register_free(older: Cloud, newer: Cloud, config: PairConfig, device: str, start: float) -> RegistrationResult:
@@ -162,18 +169,19 @@ def register_free(older: Cloud, newer: Cloud, config: PairConfig, device: str, s
     single = dataclasses.replace(config, fine=method, fine_starts_deg=(0.0,))
     fine = fine_register(older, newer, coarse.T_target_source, size, single, None, device)
     checks = pair_checks(coarse, fine.T_target_source, fine.fitness, size, config, rig=False, base=False)
-    return finished(fine, coarse, checks, C_o, C_n, "free", start)
+    return finished(fine, coarse, checks, C_o, C_n, "free", start, config.coarse.distinct_deg)
 
 
 def finished(fine: RegistrationResult, coarse: RegistrationResult, checks: dict, C_o: np.ndarray, C_n: np.ndarray,
-             path: str, start: float) -> RegistrationResult:
+             path: str, start: float, distinct_deg: float) -> RegistrationResult:
     """The result in the clouds' own frames (T_older_newer), judged by ``checks``."""
     failed = [f"{name} {c['value']:.3g} (limit {c['limit']:.3g})" for name, c in checks.items() if not c["ok"]]
     reason = "" if not failed else "failed checks: " + ", ".join(failed)
     T_newer_older = C_n @ fine.T_target_source @ invert_transform(C_o)
     return RegistrationResult(
         invert_transform(T_newer_older), fine.fitness, fine.inlier_rmse, time.perf_counter() - start,
-        not failed, reason, fine.iterations, coarse.candidates, confidence(coarse, fine.fitness), path, checks)
+        not failed, reason, fine.iterations, coarse.candidates, confidence(coarse, fine.fitness, distinct_deg), path,
+        checks)
 
 
 def downsampled(cloud: Cloud, max_points: int) -> Cloud:
@@ -247,11 +255,11 @@ def pair_checks(coarse: RegistrationResult, T_fine: np.ndarray, fitness: float, 
     "temporal_bound": the winner keeps the tilt and the shift within CoarseConfig's bounds.
     """
     checks = config.checks
-    scores = sorted((c["score"] for c in coarse.candidates), reverse=True) + [0.0]
-    needed = coverage_needed(scores[0], scores[1], config.coarse)
+    score = coarse.candidates[0]["score"]
+    needed = coverage_needed(score, runner_up_score(coarse.candidates, config.coarse.distinct_deg), config.coarse)
     limit = checks.max_shift if rig else checks.max_shift_files
     values = {
-        "coverage": (scores[0], needed, scores[0] >= needed),
+        "coverage": (score, needed, score >= needed),
         "temporal_bound": (float(coarse.candidates[0]["allowed"]), 1.0, coarse.candidates[0]["allowed"]),
         "fitness": (fitness, checks.min_fitness, fitness >= checks.min_fitness),
         "fine_shift": (np.linalg.norm(T_fine[:3, 3] - coarse.T_target_source[:3, 3]) / size, limit),
@@ -264,17 +272,17 @@ def pair_checks(coarse: RegistrationResult, T_fine: np.ndarray, fitness: float, 
     return out
 
 
-def confidence(coarse: RegistrationResult, fitness: float) -> float:
-    """(1 - runner-up's coverage / winner's) x fitness, in [0, 1].
+def confidence(coarse: RegistrationResult, fitness: float, distinct_deg: float) -> float:
+    """(1 - runner-up's coverage / winner's) x fitness, in [0, 1] (runner-up: coarse.runner_up_score).
 
     1: the answer covers the older plant and no other pose the search saw comes near it; 0: a
     distinct pose covers as much (a symmetric or featureless plant), or nothing found a partner.
     """
-    scores = sorted((c["score"] for c in coarse.candidates), reverse=True)
-    if not scores or scores[0] <= 0:
+    score = coarse.candidates[0]["score"] if coarse.candidates else 0.0
+    if score <= 0:
         return 0.0
-    runner_up = scores[1] if len(scores) > 1 else 0.0
-    return float(np.clip((1.0 - runner_up / scores[0]) * fitness, 0.0, 1.0))
+    runner_up = runner_up_score(coarse.candidates, distinct_deg)
+    return float(np.clip((1.0 - runner_up / score) * fitness, 0.0, 1.0))
 
 
 def canonical_frame(cloud: Cloud, config: PairConfig, device: str = "cpu") -> np.ndarray:
