@@ -83,7 +83,8 @@ def register_sequence(clouds: list[Cloud], names: list[str], config: PairConfig 
         seq.days.append(pose)
         if log:
             log(f"{names[k]} -> {pose.prev}: {'ok' if pose.ok else 'FAILED ' + pose.reason} "
-                f"fitness {pose.fitness:.3f} rmse {pose.inlier_rmse:.3g} ({pose.seconds:.1f} s)")
+                f"fitness {pose.fitness:.3f} confidence {pose.confidence:.2f} rmse {pose.inlier_rmse:.3g} "
+                f"({pose.seconds:.1f} s)")
     return seq
 
 
