@@ -29,7 +29,14 @@ from growsplat.register.coarse import (
     runner_up_score,
 )
 from growsplat.register.fine import GrowthModel, ICPCriteria, ICPLevel, kiss_icp, multiscale_icp
-from growsplat.register.frame import GOOD_STEM_SCORE, PlantFrame, across_basis, plant_frame, stem_frame_near
+from growsplat.register.frame import (
+    GOOD_STEM_SCORE,
+    PlantFrame,
+    across_basis,
+    plant_frame,
+    principal_axes,
+    stem_frame_near,
+)
 from growsplat.register.knn import remove_outliers, voxel_downsample
 from growsplat.register.methods import FINE_METHODS, LEVELLING
 from growsplat.register.result import RegistrationResult
@@ -159,9 +166,10 @@ def register_in_frames(older: Cloud, newer: Cloud, frames: tuple[np.ndarray, np.
 
 
 def register_free(older: Cloud, newer: Cloud, config: PairConfig, device: str, start: float) -> RegistrationResult:
-    """Level "free": :func:`coarse.global_register`, then robust 6-DoF ICP, about the centroids."""
-    C_o = make_transform(np.eye(3), older.points.mean(axis=0))
-    C_n = make_transform(np.eye(3), newer.points.mean(axis=0))
+    """Level "free": :func:`coarse.global_register`, then robust 6-DoF ICP, each cloud in its own
+    principal frame (centroid, principal axes), so that the voxel grids move with the clouds too
+    and the answer does not depend on where either stands."""
+    C_o, C_n = principal_frame(older.points), principal_frame(newer.points)
     older, newer = older.transformed(invert_transform(C_o)), newer.transformed(invert_transform(C_n))
     coarse = global_register(older, newer, config.coarse, device=device)
     size = coarse_size(older)
@@ -170,6 +178,14 @@ def register_free(older: Cloud, newer: Cloud, config: PairConfig, device: str, s
     fine = fine_register(older, newer, coarse.T_target_source, size, single, None, device)
     checks = pair_checks(coarse, fine.T_target_source, fine.fitness, size, config, rig=False, base=False)
     return finished(fine, coarse, checks, C_o, C_n, "free", start, config.coarse.distinct_deg)
+
+
+def principal_frame(points: np.ndarray) -> np.ndarray:
+    """T_cloud_frame: origin at the centroid, axes the signed principal axes (made right-handed)."""
+    axes = principal_axes(points)
+    if np.linalg.det(axes) < 0:
+        axes[:, 2] *= -1.0
+    return make_transform(axes, points.mean(axis=0))
 
 
 def finished(fine: RegistrationResult, coarse: RegistrationResult, checks: dict, C_o: np.ndarray, C_n: np.ndarray,
