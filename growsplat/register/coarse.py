@@ -171,6 +171,24 @@ def coverage_needed(score: float, runner_up: float, config: CoarseConfig) -> flo
     return config.min_score / config.min_margin**2 if stands_out else config.min_score
 
 
+def coarse_size(cloud: Cloud) -> float:
+    """The plant size that scales every length (1..99 % extent diagonal of the points)."""
+    lo, hi = np.percentile(cloud.points, 1, axis=0), np.percentile(cloud.points, 99, axis=0)
+    return float(np.linalg.norm(hi - lo))
+
+
+def refine_coarsely(moving: Cloud, target: PreparedTarget, poses: np.ndarray, size: float, config: CoarseConfig,
+                    device: str, dofs: tuple[int, ...] | None) -> tuple[np.ndarray, np.ndarray]:
+    """The search's first stage: 20 robust ICP steps of every hypothesis at the coarse distance.
+
+    Returns (poses (H, 4, 4), coverage at twice ``score_radius`` per pose)."""
+    distance = config.coarse_distance * size
+    refined = icp_batch(moving, target, poses, distance, kernel="tukey", kernel_k=distance,
+                        criteria=ICPCriteria(max_iteration=20), device=device, dofs=dofs)
+    poses = np.stack([r.T_target_source for r in refined])
+    return poses, coverage(moving, target, poses, 2 * config.score_radius * size)
+
+
 def refine_to_convergence(moving: Cloud, fixed: Cloud, poses: np.ndarray, size: float, config: CoarseConfig,
                           device: str, dofs: tuple[int, ...] | None):
     """The search's second stage: ``poses`` refined to convergence at the mid voxel and distance.
@@ -217,13 +235,9 @@ def coarse_register(moving: Cloud, fixed: Cloud, config: CoarseConfig = CoarseCo
     poses = np.concatenate(poses)
     if config.fixed_height:
         poses[:, 2, 3] = 0.0
-    target = PreparedTarget(f_coarse, device)
-    distance = config.coarse_distance * size
     yaw_and_shift = (2, 3, 4) if config.fixed_height else (2, 3, 4, 5)
-    refined = icp_batch(m_coarse, target, poses, distance, kernel="tukey", kernel_k=distance,
-                        criteria=ICPCriteria(max_iteration=20), device=device, dofs=yaw_and_shift)
-    poses = np.stack([r.T_target_source for r in refined])
-    scores = coverage(m_coarse, target, poses, 2 * config.score_radius * size)
+    poses, scores = refine_coarsely(m_coarse, PreparedTarget(f_coarse, device), poses, size, config, device,
+                                    yaw_and_shift)
     allowed = np.array([within_temporal_bound(T, frame_m, frame_f, upright) for T in poses])
     scores = np.where(allowed, scores, -1.0)
     best = distinct_best(poses, scores, config.keep, config.distinct_deg)
@@ -280,7 +294,7 @@ def global_register(moving: Cloud, fixed: Cloud, config: CoarseConfig = CoarseCo
     temporal bound applies between files; register.pair judges the coverage).
     """
     start = time.perf_counter()
-    size = float(np.linalg.norm(np.percentile(moving.points, 99, axis=0) - np.percentile(moving.points, 1, axis=0)))
+    size = coarse_size(moving)
     c_m, c_f = moving.points.mean(axis=0), fixed.points.mean(axis=0)
     B_m, B_f = principal_axes(moving.points), principal_axes(fixed.points)
     rotations = B_f @ rotation_grid(grid.directions, grid.yaws) @ B_m.T
@@ -288,11 +302,7 @@ def global_register(moving: Cloud, fixed: Cloud, config: CoarseConfig = CoarseCo
     coarse_voxel = config.coarse_voxel * size
     m_coarse = voxel_downsample(moving, coarse_voxel)
     target = PreparedTarget(with_normals(voxel_downsample(fixed, coarse_voxel), 2.5 * coarse_voxel, device), device)
-    distance = config.coarse_distance * size
-    refined = icp_batch(m_coarse, target, poses, distance, kernel="tukey", kernel_k=distance,
-                        criteria=ICPCriteria(max_iteration=20), device=device)
-    poses = np.stack([r.T_target_source for r in refined])
-    scores = coverage(m_coarse, target, poses, 2 * config.score_radius * size)
+    poses, scores = refine_coarsely(m_coarse, target, poses, size, config, device, None)
     best = distinct_best(poses, scores, config.keep, config.distinct_deg)
     final, final_scores, refined = refine_to_convergence(moving, fixed, poses[best], size, config, device, None)
     order = np.argsort(-final_scores, kind="stable")

@@ -30,7 +30,8 @@ class SplatFilter:
     at twice the opacity under which MCMC relocates a Gaussian as dead (ReconConfig.min_opacity):
     a short or low-resolution training leaves thin parts (the stem) as many faint splats, and a
     threshold of 0.1 removed 93 % of a 1500-step 320 x 256 px day, the stem below 5 cm with it
-    (registration on 15 such plants: 0 of 45 pairs right at 0.1, 43 at 0.01; BENCHMARKS.md);
+    (registration right on 2 of 21 pairs of 7 such plants at 0.1, on 43 of 45 of 15 at 0.01;
+    BENCHMARKS.md);
     isolation drops splats whose mean distance to their 8 nearest splats exceeds that many times
     the median (floaters far from the surface).
     """

@@ -15,6 +15,6 @@ LEVELLING = {
     "conveyor": "growth axis from --up, stem base at the same height every day (default)",
     "frame": "growth axis from --up, height free",
     "axis": "stand each plant on its fitted stem axis nearest --up first (clouds in roughly upright frames)",
-    "auto": "axis when both clouds have a good stem near --up, else free (files from unknown captures)",
-    "free": "no shared frame: pair each cloud's best stem axes, keep the pairing that covers most (unrelated frames)",
+    "auto": "axis when both clouds have a good stem near --up and its answer passes the checks, else free",
+    "free": "no shared frame: search every rotation, then 6-DoF ICP without a growth model (unrelated frames)",
 }

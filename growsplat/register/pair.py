@@ -24,6 +24,7 @@ from growsplat.geometry import invert_transform, make_transform, rot_z
 from growsplat.register.coarse import (
     CoarseConfig,
     coarse_register,
+    coarse_size,
     coverage_needed,
     global_register,
     runner_up_score,
@@ -283,8 +284,8 @@ def pair_checks(coarse: RegistrationResult, T_fine: np.ndarray, fitness: float, 
     if base:
         values["base_offset"] = (np.linalg.norm(T_fine[:2, 3]) / size, limit)
     out = {}
-    for name, (value, limit, *ok) in values.items():
-        out[name] = {"value": float(value), "limit": float(limit), "ok": bool(ok[0] if ok else value <= limit)}
+    for name, (value, bound, *ok) in values.items():
+        out[name] = {"value": float(value), "limit": float(bound), "ok": bool(ok[0] if ok else value <= bound)}
     return out
 
 
@@ -311,9 +312,3 @@ def canonical_frame(cloud: Cloud, config: PairConfig, device: str = "cpu") -> np
     frame = plant_frame(cloud, hint, device)
     return PlantFrame(frame.base, hint / np.linalg.norm(hint), across_basis(cloud.points, hint)[:, 0],
                       frame.size, frame.score).T_cloud_plant()
-
-
-def coarse_size(cloud: Cloud) -> float:
-    """The plant size that scales every length (1..99 % extent diagonal, canonical frame)."""
-    lo, hi = np.percentile(cloud.points, 1, axis=0), np.percentile(cloud.points, 99, axis=0)
-    return float(np.linalg.norm(hi - lo))
