@@ -247,3 +247,27 @@ def test_answer_does_not_depend_on_where_the_source_stands(days, tilt_deg, lift_
     rot, t = transform_error(moved.T_target_source @ T_place, first.T_target_source)
     rot_tol_deg, t_tol = (2e-2, 1e-3) if config.fine == "growth" else (1e-5, 1e-5)
     assert rot < rot_tol_deg and t < t_tol * height, (rot, t / height)
+
+
+def test_real_maize_registers_the_same_under_re_placement(shared_data):
+    # A real growth pair (8 days, phone captures, each in its own frame): its stem fits from
+    # different starts oscillate within a degree, and before their mean was taken a 2 deg tilt
+    # flipped which one was nearest the hint, and the answer by 7 deg (the first placement here).
+    folder = shared_data / "corn_plants_04_12"
+    older, newer = (read_cloud(folder / f"plant04_2023-02-{d}.xyzrgb") for d in (15, 23))
+    config = PairConfig(level="auto")
+    reference = register_pair(newer, older, config)
+    assert reference.ok and reference.path == "axis", reference.reason
+    centroid = newer.points.mean(axis=0)
+    height = np.ptp(np.percentile(older.points[:, 2], [1, 99]))
+    for rotvec, yaw, shift in (([0.0748, 0.0013, 0.0], 1.985, [-0.002, -0.015, 0.0]),
+                                 ([0.0308, -0.0358, 0.0], -2.038, [-0.041, 0.022, 0.01])):
+        T_place = make_transform(rotvec_to_rotmat(rotvec) @ rot_z(yaw), shift)
+        frame, moved_frame = (stem_frame_near(c, (0.0, 0.0, 1.0)) for c in (newer, newer.transformed(T_place)))
+        np.testing.assert_allclose(moved_frame.T_cloud_plant(), T_place @ frame.T_cloud_plant(), atol=1e-9)
+        result = register_pair(newer.transformed(T_place), older, config)
+        T = result.T_target_source @ T_place
+        rot, _ = transform_error(T, reference.T_target_source)
+        offset = np.linalg.norm(T[:3, :3] @ centroid + T[:3, 3] - reference.T_target_source[:3, :3] @ centroid
+                                - reference.T_target_source[:3, 3])
+        assert result.ok and rot < 0.1 and offset < 0.001 * height, (rot, offset / height)

@@ -8,7 +8,8 @@ horizontal shift up to ``--shift`` plant sizes) and registered back with `align`
 "auto", or ``--level``); each answer is mapped to
 the original newer frame (T_older_newer = T_est @ T_place). There is no ground truth, so the figure
 is consistency: the fraction of trials that agree (within ``--deg`` degrees and ``--pct`` % of the
-plant height) with the answer most trials agree with. The same trials go through Open3D's standard
+plant height, at the newer plant's centroid; also at the capture's origin) with the answer most
+trials agree with. The same trials go through Open3D's standard
 global registration (voxel downsample, FPFH, RANSAC 100k / 0.999, point-to-plane ICP) at each
 ``--voxels`` (fractions of the plant size). Prints a table and writes JSON and Markdown to ``--out``.
 
@@ -53,14 +54,21 @@ def random_placement(rng, tilt_deg, shift):
     return make_transform(R, [r * np.cos(a), r * np.sin(a), 0.0])
 
 
-def consistency(answers, deg, dist):
-    """Fraction of answers (None = failure) agreeing with the answer most others agree with."""
+def consistency(answers, deg, dist, at=None):
+    """Fraction of answers (None = failure) agreeing with the answer most others agree with.
+
+    Two answers agree within ``deg`` degrees and ``dist`` metres: the distance between their
+    images of the point ``at`` (the newer plant's centroid), or with ``at`` None between their
+    translations (the images of the newer capture's origin, which may lie far from the plant).
+    """
     good = [T for T in answers if T is not None]
     if not good:
         return 0.0, None
 
     def agree(A, B):
         r, t = transform_error(A, B)
+        if at is not None:
+            t = float(np.linalg.norm(A[:3, :3] @ at + A[:3, 3] - B[:3, :3] @ at - B[:3, 3]))
         return r <= deg and t <= dist
 
     votes = [sum(agree(A, B) for B in good) for A in good]
@@ -124,7 +132,7 @@ def main(argv=None) -> int:
         lo, hi = np.percentile(target.points[:, 2], [1, 99])
         height = float(hi - lo)
         dist = args.pct / 100 * height
-        ours, ours_s, ours_fail = [], [], 0
+        ours, ours_s, ours_fail, paths = [], [], 0, []
         theirs = {v: [] for v in args.voxels}
         theirs_s = {v: [] for v in args.voxels}
         for trial in range(args.trials):
@@ -135,22 +143,26 @@ def main(argv=None) -> int:
             ours_s.append(time.perf_counter() - t0)
             ours.append(result.T_target_source @ T_place if result.ok else None)
             ours_fail += not result.ok
+            paths.append(result.path)
             if not args.no_open3d:
                 for v in args.voxels:
                     t0 = time.perf_counter()
                     T = open3d_standard(placed, target, v * frame.size, np.random.default_rng(trial))
                     theirs_s[v].append(time.perf_counter() - t0)
                     theirs[v].append(T @ T_place)
-            print(f"{newer}->{older} trial {trial}: ok={result.ok} fitness={result.fitness:.3f} "
+            print(f"{newer}->{older} trial {trial}: ok={result.ok} path={result.path} fitness={result.fitness:.3f} "
                   f"confidence={result.confidence:.2f} {result.reason} "
                   f"{result.seconds:.1f}s", flush=True)
-        frac, consensus = consistency(ours, args.deg, dist)
+        centroid = source.points.mean(axis=0)
+        frac, consensus = consistency(ours, args.deg, dist, centroid)
         row = {"pair": f"{newer} -> {older}", "plant_height_m": height, "ours_agree": frac,
+               "ours_agree_at_origin": consistency(ours, args.deg, dist)[0],
+               "ours_paths": sorted(set(paths)),
                "ours_failed": ours_fail, "ours_seconds": float(np.median(ours_s)),
                "ours_consensus": None if consensus is None else consensus.tolist()}
         for v in theirs:
             if theirs[v]:
-                f2, _ = consistency(theirs[v], args.deg, dist)
+                f2, _ = consistency(theirs[v], args.deg, dist, centroid)
                 row[f"open3d_voxel_{v:.4f}_agree"] = f2
                 row[f"open3d_voxel_{v:.4f}_seconds"] = float(np.median(theirs_s[v]))
                 if consensus is not None:
@@ -158,11 +170,12 @@ def main(argv=None) -> int:
                         [transform_error(T, consensus)[0] <= args.deg and transform_error(T, consensus)[1] <= dist
                          for T in theirs[v]]))
         rows.append(row)
-    lines = ["| pair | ours: agreeing trials | ours: failed | " + " | ".join(
+    lines = ["| pair | ours: agreeing trials | (at the origin) | ours: failed | path | " + " | ".join(
         f"Open3D voxel {v:g} x size: agreeing" for v in args.voxels) + " |",
-             "|---|---|---|" + "---|" * len(args.voxels)]
+             "|---|---|---|---|---|" + "---|" * len(args.voxels)]
     for r in rows:
-        lines.append(f"| {r['pair']} | {100 * r['ours_agree']:.0f}% | {r['ours_failed']} | " + " | ".join(
+        lines.append(f"| {r['pair']} | {100 * r['ours_agree']:.0f}% | {100 * r['ours_agree_at_origin']:.0f}% | "
+                     f"{r['ours_failed']} | {', '.join(r['ours_paths'])} | " + " | ".join(
             f"{100 * r.get(f'open3d_voxel_{v:.4f}_agree', float('nan')):.0f}%" for v in args.voxels) + " |")
     table = "\n".join(lines)
     print(table)

@@ -25,6 +25,7 @@ so longer gaps are tested. Prints a table; ``--out`` writes the figures as JSON.
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import sys
 import time
@@ -121,7 +122,7 @@ def evaluate(seed: int, args: argparse.Namespace) -> dict | None:
         clouds, poses, heights, centroids = sampled_days(seed, args.days, args.points, args.noise_mm / 1000.0,
                                                          args.outliers)
     keep = [d for d in range(len(clouds)) if d not in set(args.skip)]
-    config = PairConfig(fine=args.fine, level=args.level, color_weight=args.color_weight)
+    config = PairConfig(fine=args.fine, level=args.level, color_weight=args.color_weight, **args.pair)
     start = time.perf_counter()
     seq = register_sequence([clouds[d] for d in keep], [f"day{d}" for d in keep], config, device=args.device)
     seconds = time.perf_counter() - start
@@ -140,6 +141,17 @@ def evaluate(seed: int, args: argparse.Namespace) -> dict | None:
             rot, pct = errors(T_0k, poses[0] @ invert_transform(poses[k]), c_k, heights[k])
             chain.append({"day": k, "rot_deg": rot, "centroid_pct": pct})
     return {"seed": seed, "seconds": seconds, "heights_mm": [1000 * h for h in heights], "pairs": pairs, "chain": chain}
+
+
+def pair_setting(text: str) -> tuple[str, object]:
+    """``FIELD=VALUE`` of ``--pair``: (field, the value as a Python literal)."""
+    name, sep, value = text.partition("=")
+    if not sep or name not in PairConfig.__dataclass_fields__:
+        raise argparse.ArgumentTypeError(f"{text!r}: give FIELD=VALUE with a PairConfig field")
+    try:
+        return name, ast.literal_eval(value)
+    except (ValueError, SyntaxError) as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: the value is not a Python literal ({exc})") from None
 
 
 def summary(results: list[dict]) -> dict:
@@ -181,12 +193,15 @@ def main() -> None:
     parser.add_argument("--level", choices=tuple(LEVELLING), default=PairConfig.level)
     parser.add_argument("--color-weight", type=float, default=PairConfig.color_weight,
                         help="weight of the photometric term in the growth ICP (0: geometry only)")
+    parser.add_argument("--pair", type=pair_setting, action="append", default=[], metavar="FIELD=VALUE",
+                        help="a PairConfig field, a Python literal (e.g. sectors=24, 'levels=((0.01, 0.025),)')")
     parser.add_argument("--wrong-deg", type=float, default=2.0, help="a pair off by more is a wrong answer")
     parser.add_argument("--wrong-pct", type=float, default=2.0,
                         help="a pair off by more [%% of the height, at the centroid] is a wrong answer")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
+    args.pair = dict(args.pair)
     results = []
     for seed in args.seeds:
         r = evaluate(seed, args)

@@ -39,6 +39,9 @@ CUBE_DIRECTIONS /= np.linalg.norm(CUBE_DIRECTIONS, axis=1, keepdims=True)
 NEAR_HINT_REFINE_STEPS = 12
 # stem_frame_near starts fits only from the cube directions this close to the hint [deg].
 NEAR_HINT_START_DEG = 60.0
+# Fits from different starts that end this close [deg] are one stem: stem_axis's slices make the
+# re-run oscillate by up to ~1 deg instead of settling (real maize), so they are averaged.
+SAME_STEM_DEG = 3.0
 # A stem tracked over at least half the plant's lower 60 % (stem_axis's score): a real stem.
 GOOD_STEM_SCORE = 0.5
 # A stem axis fitted further than this from the hint has followed a petiole or a leaf seen edge-on
@@ -182,15 +185,16 @@ def settled_stem(points: np.ndarray, axis: np.ndarray, steps: int, device: str =
 def stem_frame_near(cloud: Cloud, up, max_deg: float = 40.0, device: str = "cpu") -> PlantFrame:
     """The plant frame of the best stem near the hint ``up``, from candidates the points alone give.
 
-    Each of the 26 cube directions in the signed principal basis (within NEAR_HINT_START_DEG of ``up``) starts
-    a stem fit that is re-run along its own result until it settles (a fixed point of
-    :func:`stem_axis`). Of the settled axes within ``max_deg`` of ``up``, the one nearest ``up``
-    among those scoring at least ``GOOD_STEM_SCORE`` wins, else the best-scoring one (nearest-angle
+    Each of the 26 cube directions in the signed principal basis (within NEAR_HINT_START_DEG of
+    ``up``) starts a stem fit that is re-run along its own result until it settles (a fixed point of
+    :func:`stem_axis`) or NEAR_HINT_REFINE_STEPS runs. Of the axes within ``max_deg`` of ``up``, the
+    one nearest ``up`` among those scoring at least ``GOOD_STEM_SCORE`` wins, averaged with the
+    good fits within SAME_STEM_DEG of it; without a good one, the best-scoring one (nearest-angle
     ties between poor fits would flip with the hint). The candidates move with the cloud, so a few
     degrees of tilt or a wrong hint change the answer only when they change that choice: on the
-    real maize captures (stems leaning 6-28 deg from the hint) the frame is the same to floating-point
-    precision under re-placements with up to 5 deg of tilt, where the single pass of :func:`plant_frame`
-    inherits the tilt. None within ``max_deg``: plant_frame's answer.
+    real maize captures (stems leaning 4-28 deg from the hint) the frame is the same to
+    floating-point precision under re-placements with up to 5 deg of tilt, where the single pass of
+    :func:`plant_frame` inherits the tilt. None within ``max_deg``: plant_frame's answer.
     """
     pts = cloud.require_points("plant frame", 10).points
     up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
@@ -207,6 +211,13 @@ def stem_frame_near(cloud: Cloud, up, max_deg: float = 40.0, device: str = "cpu"
     if not candidates:
         return plant_frame(cloud, up, device)
     good = [c for c in candidates if c[1].score >= GOOD_STEM_SCORE]
-    if good:
-        return min(good, key=lambda c: c[0])[1]
-    return max(candidates, key=lambda c: c[1].score)[1]
+    if not good:
+        return max(candidates, key=lambda c: c[1].score)[1]
+    nearest = min(good, key=lambda c: c[0])[1]
+    # Which of one stem's oscillating fits is nearest the hint flips with a degree of tilt; their
+    # mean does not (the same fits start from the cube directions near the stem whatever the tilt).
+    same = [f for _, f in good if np.degrees(np.arccos(np.clip(f.axis @ nearest.axis, -1.0, 1.0))) <= SAME_STEM_DEG]
+    axis = np.mean([f.axis for f in same], axis=0)
+    axis /= np.linalg.norm(axis)
+    return PlantFrame(np.mean([f.base for f in same], axis=0), axis, across_basis(pts, axis)[:, 0],
+                      float(np.mean([f.size for f in same])), float(np.mean([f.score for f in same])))
