@@ -169,7 +169,7 @@ def load_manifest(path: Path, validate_threads: int = 8) -> Manifest:
 
 def _try_load(folder: Path) -> Plant | DatasetError:
     try:
-        return load_plant(folder)
+        return load_plant(folder, strict=False)
     except DatasetError as e:
         return e
 
@@ -274,11 +274,11 @@ def task_resources(client) -> dict | None:
 
 # ------------------------------------------------------------------------------ tasks (run on workers)
 def reconstruct_task(plant: Plant, k: int, out: Path, config: RunConfig, device: str | None) -> dict:
-    """Stages 1-2 of day k of one plant; a diverged training is a result, not an error: the plant
-    task then reports the day as the sequential run does."""
+    """Stages 1-2 of day k of one plant; a diverged training or a day without enough usable views
+    is a result, not an error: the plant task then reports the day as the sequential run does."""
     import torch
 
-    from growsplat.pipeline import reconstruct_day
+    from growsplat.pipeline import UnusableDay, reconstruct_day
     from growsplat.recon.trainer import ReconstructionDiverged
     from growsplat.warp_runtime import default_device
 
@@ -286,8 +286,9 @@ def reconstruct_task(plant: Plant, k: int, out: Path, config: RunConfig, device:
     status, message = "reconstructed", ""
     try:
         reconstruct_day(plant, k, out, config, torch.device(device) if device else default_device(), None, False)
-    except ReconstructionDiverged as e:
-        status, message = "reconstruction_failed", str(e)
+    except (UnusableDay, ReconstructionDiverged) as e:
+        status = "input_failed" if isinstance(e, UnusableDay) else "reconstruction_failed"
+        message = str(e)
     return {"date": plant.days[k].date, "status": status, "message": message, "worker": _worker_name(),
             "seconds": time.perf_counter() - start}  # fmt: skip
 

@@ -29,6 +29,15 @@ def main(argv: list[str] | None = None) -> int:
     if not hasattr(args, "func"):
         parser.print_help()
         return 1
+    # One check for every verb's --device (batch places its own workers on GPUs).
+    if getattr(args, "device", None) and args.command != "batch":
+        from growsplat.warp_runtime import DeviceError, resolve_device
+
+        try:
+            resolve_device(args.device)
+        except DeviceError as e:
+            print(f"growsplat {args.command}: {e}", file=sys.stderr)
+            return 1
     return int(args.func(args) or 0)
 
 

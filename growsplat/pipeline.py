@@ -3,7 +3,8 @@
 For every capture day k of a plant (rig calibration + images I_k, masks M_k, optional points P0_k):
 
 1. **Reconstruction.** Gaussian splats S_k are trained on the day's exactly undistorted images
-   inside the masks, initialised from the rig's point cloud (or the masks' visual hull), with an
+   inside the masks (views whose files are broken, whose mask is empty or whose exposure failed
+   are left out; a day with fewer than ``min_views`` usable ones fails alone), initialised from the rig's point cloud (or the masks' visual hull), with an
    opacity loss outside the masks, a per-image lighting factor and MCMC densification
    (growsplat.recon). Held-out cameras give PSNR/SSIM.
 2. **Splats to cloud.** S_k is filtered (scale range, needles, degenerate rotations, transparency)
@@ -21,6 +22,7 @@ work, and a changed setting redoes only the stages it reaches.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -61,6 +63,7 @@ class RunConfig:
     image_scale: float = 1.0  # images are resized by this factor for training and evaluation
     crop_margin: float | None = 0.1  # views are cut to the mask box grown by this fraction; None: whole images
     holdout_every: int = 8  # cameras 0, 8, ... (rig order) are held out for evaluation; 0: none
+    min_views: int = 4  # a day with fewer usable training views fails (its other views are not enough)
 
 
 @dataclass
@@ -68,8 +71,9 @@ class DayRecord:
     """What the run found for one day: a row of summary.json."""
 
     date: str
-    status: str = "pending"  # ok | reconstruction_failed | registration_failed
+    status: str = "pending"  # ok | input_failed | reconstruction_failed | registration_failed
     message: str = ""
+    skipped_views: list = field(default_factory=list)  # "camera: why" of each view left out
     psnr_heldout_db: float | None = None
     ssim_heldout: float | None = None
     num_gaussians: int | None = None
@@ -86,6 +90,15 @@ class DayRecord:
 
 class OutputError(OSError):
     """The output folder cannot be written."""
+
+
+class UnusableDay(ValueError):
+    """A day's inputs cannot give a reconstruction (its folder, or too few usable views); the
+    message says why, naming the files."""
+
+
+# Days that have no splats, so no cloud, registration or renders.
+UNRECONSTRUCTED = ("input_failed", "reconstruction_failed")
 
 
 def holdout_cameras(plant: Plant, config: RunConfig) -> list[str]:
@@ -111,7 +124,8 @@ def reconstruct_day(plant: Plant, k: int, out: Path, config: RunConfig, device, 
     """Stages 1-2 for day k: S_k (splats.ply, metrics.json) and C_k (cloud.ply).
 
     Independent of the other days. Returns the cloud's stage key, which downstream keys build on.
-    Raises ReconstructionDiverged when training diverges; nothing of the day is written then.
+    Raises UnusableDay when the day has fewer than ``config.min_views`` usable training views and
+    ReconstructionDiverged when training diverges; nothing of the day is written then.
     """
     from growsplat.io.cloud_io import read_cloud, write_cloud_ply
     from growsplat.io.splat_ply import read_splat_ply, write_splat_ply
@@ -122,9 +136,15 @@ def reconstruct_day(plant: Plant, k: int, out: Path, config: RunConfig, device, 
     day = plant.days[k]
     folder = Path(out) / day.date
     holdout = holdout_cameras(plant, config)
+    if day.problem:
+        raise UnusableDay(day.problem)
+    usable = [c for c in plant.rig.names if c not in day.skipped_cameras() and c not in holdout]
+    if len(usable) < config.min_views:
+        raise UnusableDay(f"{day.folder}: {len(usable)} usable training views, fewer than min_views "
+                          f"{config.min_views}; left out: " + "; ".join(why for _, why in day.skipped))  # fmt: skip
     recon_key = fingerprint("reconstruct", list(day.image_paths), list(day.mask_paths), day.points_path,
                             rig_to_dict(plant.rig), config.recon, config.image_scale, config.crop_margin,
-                            holdout)  # fmt: skip
+                            holdout, sorted(day.skipped_cameras()))  # fmt: skip
     if not is_done(folder, "reconstruct", recon_key):
         views = day_views(day, plant.rig, config.image_scale)
         if config.crop_margin is not None:
@@ -136,7 +156,8 @@ def reconstruct_day(plant: Plant, k: int, out: Path, config: RunConfig, device, 
             log.log_points_init(k, init) if init is not None else None
         result = train(train_views, init, config.recon, device, progress=progress,
                        log=log.training_hook(k) if log else None)  # fmt: skip
-        metrics = {"date": day.date, "holdout_cameras": holdout, "train": result.metrics}
+        metrics = {"date": day.date, "holdout_cameras": holdout, "train": result.metrics,
+                   "skipped_views": [{"camera": c, "reason": why} for c, why in day.skipped]}
         test_views = [v for v in views if v.name in holdout]
         if test_views:
             metrics["heldout"] = evaluate(result.splats, test_views, result.background).to_dict()
@@ -280,7 +301,7 @@ def write_sequence(out: Path, records: list[DayRecord]) -> None:
                  for r in rows],
     })  # fmt: skip
     write_json(out / "summary.json", {"days": rows, "failed": [r["date"] for r in rows if r["status"] != "ok"]})
-    plot_metrics([r for r in rows if r["status"] != "reconstruction_failed"], out / "metrics.png")
+    plot_metrics([r for r in rows if r["status"] not in UNRECONSTRUCTED], out / "metrics.png")
 
 
 def growth(plant: Plant, out: Path, keys: dict, records: list[DayRecord], orbit: list, config: RunConfig,
@@ -309,10 +330,13 @@ def run(plant_dir: Path, out: Path, config: RunConfig = RunConfig(), device=None
     from growsplat.recon.trainer import ReconstructionDiverged
     from growsplat.viz import open_logger
 
-    plant = load_plant(plant_dir)
+    plant = load_plant(plant_dir, strict=False)
     out = prepare_output(out)
     device = torch.device(device) if device is not None else default_device()
-    records = [DayRecord(d.date) for d in plant.days]
+    records = [DayRecord(d.date, skipped_views=[f"{c}: {why}" for c, why in d.skipped]) for d in plant.days]
+    for day in plant.days:
+        for _, why in day.skipped:
+            tqdm.write(f"warning: {day.date}: view left out: {why}", file=sys.stderr)
     keys: dict[str, str] = {}
     reference, T_W, orbit = None, {}, None
     with open_logger(sink, recording_name=plant.folder.name) as log:
@@ -320,8 +344,9 @@ def run(plant_dir: Path, out: Path, config: RunConfig = RunConfig(), device=None
             record, folder = records[k], out / day.date
             try:
                 keys[day.date] = reconstruct_day(plant, k, out, config, device, log, progress)
-            except ReconstructionDiverged as e:
-                record.status, record.message = "reconstruction_failed", f"{day.date}: {e}"
+            except (UnusableDay, ReconstructionDiverged) as e:
+                record.status = "input_failed" if isinstance(e, UnusableDay) else "reconstruction_failed"
+                record.message = f"{day.date}: {e}"
                 write_sequence(out, records)
                 continue
             registration = register_day(plant, k, reference, out, keys, config, device, log)

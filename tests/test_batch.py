@@ -170,14 +170,14 @@ def test_every_manifest_problem_is_listed_at_once(plants, tmp_path):
     broken = tmp_path / "more" / "P0"
     shutil.copytree(plants.parent / "plants" / "P0", broken)
     day = sorted(p for p in broken.iterdir() if p.name[:1].isdigit())[1]
-    (day / "images" / "cam_04.png").write_bytes(b"not a png")
+    day.rename(broken / "2024-13-45")  # a bad view would only be left out; a bad day name stops the plant
     manifest = tmp_path / "m.toml"
     manifest.write_text(f'plants = ["{plants.parent}/plants/*", "more/P0", "none/*"]\n'
                         "holdout_every = 4\n[recon]\nitertions = 5\n")  # fmt: skip
     with pytest.raises(ManifestError) as e:
         load_manifest(manifest)
     problems = "\n".join(e.value.problems)
-    assert "cam_04.png: cannot decode" in problems and "plant P0:" in problems
+    assert "is not a calendar date" in problems and "plant P0:" in problems
     assert "matches no folder" in problems and str(tmp_path / "none" / "*") in problems
     assert "unknown setting 'itertions'" in problems
     assert f"share the name 'P0'" in problems

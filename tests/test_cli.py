@@ -34,3 +34,32 @@ def test_export_writes_transforms(tmp_path):
     make_plant(tmp_path / "plant")
     assert main(["export", str(tmp_path / "plant"), "--day", "2026-03-03", "--out", str(tmp_path / "ns")]) == 0
     assert (tmp_path / "ns" / "transforms.json").is_file() and (tmp_path / "ns" / "images" / "cam_02.png").is_file()
+
+
+@pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="this machine has CUDA")
+def test_device_cuda_without_cuda_is_one_line_and_writes_nothing(tmp_path, capsys):
+    make_plant(tmp_path / "plant")
+    for verb in (["run", str(tmp_path / "plant"), "--out", str(tmp_path / "out")],
+                 ["synth", str(tmp_path / "synth")]):  # fmt: skip
+        assert main(verb + ["--device", "cuda"]) == 1
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].endswith("; use --device cpu"), err
+        assert err[0].startswith(f"growsplat {verb[0]}: --device cuda: this machine cannot run on CUDA")
+    assert not (tmp_path / "out").exists() and not (tmp_path / "synth").exists()
+
+
+def test_warp_start_up_drops_only_the_no_driver_line(capfd):
+    import os
+
+    from growsplat.warp_runtime import NO_DRIVER_WARNING, native_stderr_without
+
+    with native_stderr_without(NO_DRIVER_WARNING):
+        os.write(2, f"Warp CUDA warning: {NO_DRIVER_WARNING}. GPU execution will not be available.\n".encode())
+        os.write(2, b"a real problem\n")
+    assert capfd.readouterr().err == "a real problem\n"
+
+
+def test_cpu_commands_print_no_warp_driver_warning():
+    code = "from growsplat.warp_runtime import default_device; print(default_device())"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0 and "NVIDIA CUDA driver" not in out.stderr, out.stderr

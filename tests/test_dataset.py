@@ -33,7 +33,7 @@ def corrupt_image(root):
 
 def missing_image(root):
     (root / DAYS[0] / "images" / "cam_02.png").unlink()
-    return "3 cameras; missing: cam_02"
+    return "images/cam_02.png: image missing for camera cam_02"
 
 
 def wrong_size(root):
@@ -58,7 +58,7 @@ def empty_mask(root):
 
 def extra_camera(root):
     write_image(root / DAYS[0] / "images" / "cam_07.png", np.zeros((30, 40, 3), np.uint8))
-    return "4 images for a rig of 3 cameras; not in the rig: cam_07"
+    return "images/cam_07.png: image of a camera not in the rig (cam_07)"
 
 
 def nan_calibration(root):
@@ -125,7 +125,7 @@ def test_crop_to_mask_keeps_the_plant_and_its_projection(tmp_path):
     make_plant(tmp_path)
     plant = load_plant(tmp_path)
     view = day_views(plant.days[0], plant.rig)[1]
-    crop = crop_to_mask(view, 0.25)
+    crop = crop_to_mask(view, 0.25, min_size_px=8)
     assert crop.mask.sum() == view.mask.sum()  # every plant pixel kept
     assert crop.image.shape[:2] == crop.mask.shape == (crop.camera.height, crop.camera.width)
     assert crop.image.shape[0] < view.image.shape[0] and crop.image.shape[1] < view.image.shape[1]
@@ -135,3 +135,58 @@ def test_crop_to_mask_keeps_the_plant_and_its_projection(tmp_path):
     x0, y0 = round(x - cx), round(y - cy)  # the window's offset in whole pixels
     assert abs(x - cx - x0) < 1e-9 and abs(y - cy - y0) < 1e-9
     assert np.array_equal(crop.image, view.image[y0 : y0 + crop.camera.height, x0 : x0 + crop.camera.width])
+
+
+def test_run_loading_leaves_bad_views_out_and_keeps_the_rest(tmp_path):
+    # What `run` and `batch` load: one bad view does not sink the plant; validate (strict) lists it.
+    make_plant(tmp_path)
+    corrupt_image(tmp_path)
+    empty_mask(tmp_path)
+    write_image(tmp_path / DAYS[0] / "images" / "cam_02.png", np.full((30, 40, 3), 20, np.uint8))
+    with pytest.raises(DatasetError, match="far darker"):
+        load_plant(tmp_path)
+    plant = load_plant(tmp_path, strict=False)
+    first, second = plant.days
+    assert [c for c, _ in first.skipped] == ["cam_02"] and "far darker" in first.skipped[0][1]
+    assert "cam_02.png" in first.skipped[0][1] and "mean grey 20 " in first.skipped[0][1]
+    assert [c for c, _ in second.skipped] == ["cam_01", "cam_02"]
+    assert "cam_01.png: cannot decode" in second.skipped[0][1] and "mask is empty" in second.skipped[1][1]
+    assert [v.name for v in day_views(second, plant.rig)] == ["cam_00"]
+    assert not first.problem and not second.problem
+
+
+def test_a_day_folder_that_cannot_be_read_fails_alone(tmp_path):
+    import shutil
+
+    make_plant(tmp_path)
+    shutil.rmtree(tmp_path / DAYS[1] / "masks")
+    plant = load_plant(tmp_path, strict=False)
+    assert not plant.days[0].problem and "masks: folder missing" in plant.days[1].problem
+
+
+def test_a_tiny_mask_box_is_cropped_to_at_least_the_minimum():
+    import torch
+
+    from growsplat.camera import PinholeCamera
+    from growsplat.data import View
+    from growsplat.recon.evaluate import ssim
+
+    mask = np.zeros((96, 128), bool)
+    mask[40:60, 3:6] = True  # a stem 3 px wide at the image's border
+    camera = PinholeCamera(128, 96, 100.0, 100.0, 64.0, 48.0, np.eye(4))
+    view = View("cam", np.random.default_rng(0).random((96, 128, 3), dtype=np.float32), mask, camera)
+    crop = crop_to_mask(view, 0.1)
+    assert crop.mask.shape == (32, 32) and crop.mask.sum() == mask.sum()
+    assert crop.camera.cx == 64.0 and crop.camera.cy == 48.0 - 34  # rows 38..61 grown to 34..65
+    image = torch.from_numpy(crop.image)
+    assert float(ssim(image, image, torch.from_numpy(crop.mask))) == pytest.approx(1.0)
+
+
+def test_a_folder_named_like_a_date_that_is_none_is_refused_by_name(tmp_path):
+    import shutil
+
+    make_plant(tmp_path)
+    shutil.copytree(tmp_path / DAYS[0], tmp_path / "2024-13-45")
+    for strict in (True, False):
+        with pytest.raises(DatasetError, match="2024-13-45'? is not a calendar date"):
+            load_plant(tmp_path, strict=strict)

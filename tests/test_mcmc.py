@@ -106,7 +106,7 @@ def test_relocate_moves_dead_gaussians_onto_live_ones_and_resets_their_moments()
     opacities = [0.9, 0.001, 0.5, 0.002, 0.7, 0.004, 0.3, 0.8]
     params, optimizer = _params(opacities)
     before = {k: v.detach().clone() for k, v in params.items()}
-    strategy = MCMCStrategy(ReconConfig(), torch.Generator().manual_seed(3))
+    strategy = MCMCStrategy(ReconConfig(cap_max=300_000), torch.Generator().manual_seed(3))
     assert strategy.relocate(params, optimizer) == 3
     dead = [1, 3, 5]
     alive = [0, 2, 4, 6, 7]
@@ -148,7 +148,7 @@ def test_growth_adds_five_percent_and_respects_cap_max():
 
 
 def test_refine_schedule_is_gsplats():
-    strategy = MCMCStrategy(ReconConfig(), torch.Generator())
+    strategy = MCMCStrategy(ReconConfig(cap_max=300_000), torch.Generator())
     steps = [s for s in range(30_000) if strategy.is_refine_step(s)]
     assert steps[0] == 600 and steps[-1] == 24_900 and len(steps) == 244
 

@@ -165,11 +165,12 @@ def test_kill_and_resume_gives_the_same_outputs(tmp_path):
 def test_bad_input_fails_before_any_output(plant, tmp_path):
     import shutil
 
+    # What stops the whole plant (a bad view only leaves that view out: the test below).
     broken = tmp_path / "plant"
     shutil.copytree(plant, broken)
     day = sorted(p for p in broken.iterdir() if p.name[:1].isdigit())[1]
-    (day / "images" / "cam_04.png").write_bytes(b"not a png")
-    with pytest.raises(DatasetError, match="cam_04.png: cannot decode"):
+    day.rename(broken / "2024-13-45")
+    with pytest.raises(DatasetError, match="2024-13-45'? is not a calendar date"):
         run(broken, tmp_path / "out", FAST, "cpu", progress=False)
     assert not (tmp_path / "out").exists()
 
@@ -179,6 +180,33 @@ def test_unwritable_output_folder_is_reported_before_work(plant, tmp_path):
     blocker.write_text("a file where the output folder should go")
     with pytest.raises(OutputError, match="not writable"):
         run(plant, blocker / "out", FAST, "cpu", progress=False)
+
+
+def test_bad_views_are_left_out_and_a_day_without_enough_fails_alone(plant, tmp_path):
+    import shutil
+
+    from growsplat.data import load_plant
+
+    damaged = shutil.copytree(plant, tmp_path / "plant")
+    dates = sorted(p.name for p in damaged.iterdir() if p.name[:1].isdigit())
+    (damaged / dates[1] / "images" / "cam_03.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
+    mask = damaged / dates[1] / "masks" / "cam_05.png"
+    cv2.imwrite(str(mask), np.zeros_like(cv2.imread(str(mask), cv2.IMREAD_GRAYSCALE)))
+    for image in sorted((damaged / dates[2] / "images").iterdir())[3:]:
+        image.write_bytes(b"not an image")
+    with pytest.raises(DatasetError):  # validate's view: every problem listed
+        load_plant(damaged)
+    records = run(damaged, tmp_path / "out", FAST, "cpu", progress=False)
+    assert [r.status for r in records] == ["ok", "ok", "input_failed"], [r.message for r in records]
+    assert [v.split(":")[0] for v in records[1].skipped_views] == ["cam_03", "cam_05"]
+    metrics = json.loads((tmp_path / "out" / dates[1] / "metrics.json").read_text())
+    assert [v["camera"] for v in metrics["skipped_views"]] == ["cam_03", "cam_05"]
+    assert "cam_03.png: cannot decode image" in metrics["skipped_views"][0]["reason"]
+    assert "mask is empty" in metrics["skipped_views"][1]["reason"]
+    assert "fewer than min_views 4" in records[2].message
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["failed"] == [dates[2]] and len(summary["days"][2]["skipped_views"]) == 12
+    assert not (tmp_path / "out" / dates[2] / "splats.ply").exists()
 
 
 def test_diverged_day_is_reported_and_the_chain_continues(plant, tmp_path, monkeypatch):

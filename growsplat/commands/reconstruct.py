@@ -24,7 +24,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--holdout", default="", help="comma-separated cameras left out of training and scored, "
                    "e.g. cam_03,cam_11")  # fmt: skip
     p.add_argument("--iterations", type=int, default=None, help="training steps (default: ReconConfig's 7000)")
-    p.add_argument("--cap-max", type=int, default=None, help="largest number of Gaussians (default 300000)")
+    p.add_argument("--cap-max", type=int, default=None, help="largest number of Gaussians (default: one per plant pixel of the training views, 1000 to 300000)")
     p.add_argument("--seed", type=int, default=0, help="random seed (runs are deterministic per seed on CPU)")
     p.add_argument("--scale", type=float, default=1.0, help="image scale factor, e.g. 0.5 trains on half-size images")
     p.add_argument("--device", choices=("cpu", "cuda"), default=None, help="default: cuda when available, else cpu")
@@ -54,8 +54,6 @@ def run(args) -> int:
     from growsplat.recon.trainer import ReconstructionDiverged, train
     from growsplat.warp_runtime import default_device
 
-    if args.device == "cuda" and default_device().type != "cuda":
-        return _fail("--device cuda, but no CUDA device is visible to torch and Warp; use --device cpu")
     device = torch.device(args.device) if args.device else default_device()
     if not 0.0 < args.scale <= 1.0:
         return _fail(f"--scale must be in (0, 1], got {args.scale}")

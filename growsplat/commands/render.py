@@ -40,9 +40,6 @@ def run(args) -> int:
     from growsplat.raster import rasterize
     from growsplat.warp_runtime import default_device
 
-    if args.device == "cuda" and default_device().type != "cuda":
-        print("render: --device cuda, but no CUDA device is visible to torch and Warp; use --device cpu", file=sys.stderr)
-        return 1
     device = torch.device(args.device) if args.device else default_device()
     if args.background is not None and not all(0.0 <= v <= 1.0 for v in args.background):
         print(f"render: --background values must be in 0..1, got {args.background}", file=sys.stderr)

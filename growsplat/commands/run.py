@@ -54,6 +54,9 @@ def print_table(records) -> None:
     for r in records:
         if r.message:
             print(f"  {r.message}")
+        if r.skipped_views and r.status != "input_failed":
+            print(f"  {r.date}: trained without {len(r.skipped_views)} view(s): "
+                  + ", ".join(v.split(":", 1)[0] for v in r.skipped_views) + " (summary.json says why)")
 
 
 def execute(plant_dir: Path, out: Path, config, args) -> tuple[int, list]:

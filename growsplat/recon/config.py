@@ -8,7 +8,7 @@ relocate and grow every 100 steps strictly between steps 500 and 25k, noise ever
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 
 @dataclass(frozen=True)
@@ -18,8 +18,15 @@ class ReconConfig:
     iterations: int = 7000
     seed: int = 0
 
-    # MCMC densification (gsplat MCMCStrategy defaults, except cap_max: 300k fits a 15-camera day).
-    cap_max: int = 300_000
+    # MCMC densification (gsplat MCMCStrategy defaults, except the cap). cap_max: the most Gaussians;
+    # None follows the data: cap_per_masked_pixel x the training views' plant (mask) pixels, within
+    # [cap_min, cap_limit]. A seedling seen at 96 x 80 px covers ~270 mask pixels over 15 views,
+    # where 300 000 Gaussians made a CPU run of minutes one of hours; a 1024 x 768 day of a grown
+    # plant reaches the 300 000 that fit a 15-camera day on a GPU.
+    cap_max: int | None = None
+    cap_per_masked_pixel: float = 1.0
+    cap_min: int = 1_000
+    cap_limit: int = 300_000
     refine_start: int = 500
     refine_stop: int = 25_000
     refine_every: int = 100
@@ -78,11 +85,21 @@ class ReconConfig:
     def __post_init__(self):
         if self.iterations < 1:
             raise ValueError(f"iterations must be >= 1, got {self.iterations}")
-        if self.cap_max < 1:
-            raise ValueError(f"cap_max must be >= 1, got {self.cap_max}")
+        if self.cap_max is not None and self.cap_max < 1:
+            raise ValueError(f"cap_max must be >= 1 (or null: from the mask pixels), got {self.cap_max}")
+        if not 1 <= self.cap_min <= self.cap_limit:
+            raise ValueError(f"need 1 <= cap_min <= cap_limit, got {self.cap_min} and {self.cap_limit}")
         if not 0 <= self.sh_degree <= 3:
             raise ValueError(f"sh_degree must be in 0..3, got {self.sh_degree}")
         if self.max_relocation_ratio < 1:
             raise ValueError(f"max_relocation_ratio must be >= 1, got {self.max_relocation_ratio}")
         if self.sync_every < 1:
             raise ValueError(f"sync_every must be >= 1, got {self.sync_every}")
+
+
+def with_cap(config: ReconConfig, masked_pixels: int) -> ReconConfig:
+    """``config`` with its Gaussian cap resolved for views holding ``masked_pixels`` plant pixels."""
+    if config.cap_max is not None:
+        return config
+    cap = int(round(config.cap_per_masked_pixel * masked_pixels))
+    return replace(config, cap_max=min(max(cap, config.cap_min), config.cap_limit))

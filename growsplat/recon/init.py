@@ -15,8 +15,8 @@ import numpy as np
 import torch
 
 from growsplat.camera import PinholeCamera
-from growsplat.data import View
-from growsplat.recon.config import ReconConfig
+from growsplat.data import View, masked_pixels
+from growsplat.recon.config import ReconConfig, with_cap
 from growsplat.splats import Splats, rgb_to_sh_dc
 
 _HULL_BATCH = 200_000
@@ -188,8 +188,10 @@ def initial_points(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(points (N, 3), colours (N, 3)): the given points or the visual hull, at most cap_max of them.
 
-    Missing colours are taken from the images (:func:`colours_from_views`).
+    Missing colours are taken from the images (:func:`colours_from_views`); ``config.cap_max`` None
+    is resolved from the views' mask pixels (recon.config.with_cap).
     """
+    config = with_cap(config, masked_pixels(views))
     if points is None:
         points = visual_hull_points(views, min(config.init_hull_points, config.cap_max), rng)
         colours = None

@@ -69,6 +69,8 @@ class MCMCStrategy:
     """
 
     def __init__(self, config: ReconConfig, generator: torch.Generator):
+        if config.cap_max is None:
+            raise ValueError("MCMCStrategy needs a Gaussian cap: resolve it with recon.config.with_cap")
         self.config = config
         self.generator = generator
 

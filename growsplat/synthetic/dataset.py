@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from growsplat.data import is_date
 from growsplat.io.atomic import write_json
 from growsplat.io.halcon import write_halcon_rig
 from growsplat.synthetic.cameras import make_rig
@@ -107,20 +108,13 @@ def _check_output_folder(out_dir: Path, dates: list[str], overwrite: bool) -> No
             f"{out_dir}: output folder is not empty; choose a new folder or overwrite it (--overwrite, overwrite=True)"
         )
     stale = sorted(
-        p.name for p in out_dir.iterdir() if p.is_dir() and p.name not in dates and _is_iso_date(p.name)
+        p.name for p in out_dir.iterdir() if p.is_dir() and p.name not in dates and is_date(p.name)
     )
     if stale:
         raise FileExistsError(
             f"{out_dir}: holds capture days this run would not write ({', '.join(stale)}); "
             "they would mix with the new plant, so use a new folder or delete them"
         )
-
-
-def _is_iso_date(name: str) -> bool:
-    try:
-        return datetime.date.fromisoformat(name).isoformat() == name
-    except ValueError:
-        return False
 
 
 def generate(
