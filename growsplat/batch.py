@@ -35,7 +35,7 @@ from pathlib import Path
 from growsplat.config import apply_overrides
 from growsplat.data import DatasetError, Plant, load_plant
 from growsplat.io.atomic import write_json
-from growsplat.pipeline import RunConfig, prepare_output
+from growsplat.pipeline import RunConfig, output_in_use, prepare_output
 from growsplat.stages import fingerprint
 
 MANIFEST_SUFFIXES = (".toml", ".yaml", ".yml")
@@ -348,32 +348,34 @@ def run_batch(manifest: Manifest, out: Path, client, config: RunConfig | None = 
 
     config = config or manifest.config
     out = prepare_output(Path(out).resolve())
-    resources = task_resources(client)
-    status = {p.name: PlantStatus(p.name, len(p.plant.days)) for p in manifest.plants}
-    futures = {}  # future -> (plant name, date or None)
-    start = time.perf_counter()
-    for p in manifest.plants:
-        plant_out = prepare_output(out / p.name)
-        days = []
-        for k, day in enumerate(p.plant.days):
-            f = client.submit(reconstruct_task, p.plant, k, plant_out, config, device, resources=resources,
-                              key=task_key("reconstruct", p, plant_out, config, day.date))  # fmt: skip
-            futures[f] = (p.name, day.date)
-            days.append(f)
-        f = client.submit(plant_task, p.folder, plant_out, config, device, *days, resources=resources,
-                          key=task_key("plant", p, plant_out, config))  # fmt: skip
-        futures[f] = (p.name, None)
-    total = len(futures)
-    for done, future in enumerate(as_completed(list(futures)), 1):
-        name, date = futures[future]
-        plant = status[name]
-        line = _record(plant, date, future)
-        if report:
-            report(f"[{done:>{len(str(total))}}/{total}] {line} | " + " · ".join(s.short() for s in status.values()))
-    elapsed = time.perf_counter() - start
-    summary = summarize(list(status.values()), elapsed, len(client.scheduler_info(n_workers=-1)["workers"]))
-    write_json(out / SUMMARY, summary)
-    return summary
+    # One batch per output folder (each plant's run holds its own folder, pipeline.output_in_use).
+    with output_in_use(out):
+        resources = task_resources(client)
+        status = {p.name: PlantStatus(p.name, len(p.plant.days)) for p in manifest.plants}
+        futures = {}  # future -> (plant name, date or None)
+        start = time.perf_counter()
+        for p in manifest.plants:
+            plant_out = prepare_output(out / p.name)
+            days = []
+            for k, day in enumerate(p.plant.days):
+                f = client.submit(reconstruct_task, p.plant, k, plant_out, config, device, resources=resources,
+                                  key=task_key("reconstruct", p, plant_out, config, day.date))  # fmt: skip
+                futures[f] = (p.name, day.date)
+                days.append(f)
+            f = client.submit(plant_task, p.folder, plant_out, config, device, *days, resources=resources,
+                              key=task_key("plant", p, plant_out, config))  # fmt: skip
+            futures[f] = (p.name, None)
+        total = len(futures)
+        for done, future in enumerate(as_completed(list(futures)), 1):
+            name, date = futures[future]
+            plant = status[name]
+            line = _record(plant, date, future)
+            if report:
+                report(f"[{done:>{len(str(total))}}/{total}] {line} | " + " · ".join(s.short() for s in status.values()))
+        elapsed = time.perf_counter() - start
+        summary = summarize(list(status.values()), elapsed, len(client.scheduler_info(n_workers=-1)["workers"]))
+        write_json(out / SUMMARY, summary)
+        return summary
 
 
 def _record(plant: PlantStatus, date: str | None, future) -> str:

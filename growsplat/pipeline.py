@@ -22,6 +22,8 @@ work, and a changed setting redoes only the stages it reaches.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -32,7 +34,7 @@ import torch
 from growsplat.cloud import EmptyCloudError
 from growsplat.data import Plant, crop_to_mask, day_views, load_plant
 from growsplat.geometry import transform_points
-from growsplat.io.atomic import write_json
+from growsplat.io.atomic import FolderBusy, folder_lock, remove_stale_temporaries, write_json
 from growsplat.io.rig_files import rig_to_dict
 from growsplat.recon.config import ReconConfig
 from growsplat.register.filter import SplatFilter
@@ -97,6 +99,8 @@ class UnusableDay(ValueError):
     message says why, naming the files."""
 
 
+# The lock file of an output folder in use (pipeline.output_in_use).
+OUT_LOCK = ".growsplat.lock"
 # Days that have no splats, so no cloud, registration or renders.
 UNRECONSTRUCTED = ("input_failed", "reconstruction_failed")
 
@@ -111,7 +115,7 @@ def prepare_output(out: Path) -> Path:
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".growsplat-write-test"
+        probe = out / f".growsplat-write-test-{os.getpid()}"
         probe.write_bytes(b"ok")
         probe.unlink()
     except OSError as e:
@@ -339,7 +343,7 @@ def run(plant_dir: Path, out: Path, config: RunConfig = RunConfig(), device=None
             tqdm.write(f"warning: {day.date}: view left out: {why}", file=sys.stderr)
     keys: dict[str, str] = {}
     reference, T_W, orbit = None, {}, None
-    with open_logger(sink, recording_name=plant.folder.name) as log:
+    with output_in_use(out), open_logger(sink, recording_name=plant.folder.name) as log:
         for k, day in enumerate(tqdm(plant.days, desc="days", unit="day", disable=not progress)):
             record, folder = records[k], out / day.date
             try:
@@ -366,3 +370,16 @@ def run(plant_dir: Path, out: Path, config: RunConfig = RunConfig(), device=None
         if orbit is not None:
             growth(plant, out, keys, records, orbit, config, device)
     return records
+
+
+@contextlib.contextmanager
+def output_in_use(out: Path):
+    """Hold ``out`` for one process (OUT_LOCK) for the block, after removing the temporary files a
+    killed run left there. Raises OutputError when another growsplat process holds it: two runs on
+    one folder would train and record the same days at once."""
+    try:
+        with folder_lock(out, OUT_LOCK, wait=False):
+            remove_stale_temporaries(out)
+            yield
+    except FolderBusy as e:
+        raise OutputError(f"{e}; wait for it to finish or choose another --out") from None

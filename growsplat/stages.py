@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from growsplat.io.atomic import write_json
+from growsplat.io.atomic import directory_lock, write_json
 
 RECORD = "stages.json"
 
@@ -68,9 +68,12 @@ def is_done(folder: Path, stage: str, key: str) -> bool:
 def mark_done(folder: Path, stage: str, key: str, outputs: list[str], info: dict | None = None) -> None:
     """Record ``stage`` as finished with ``key``; call after its outputs were written (atomically)."""
     folder = Path(folder)
-    record = _read(folder)
-    record[stage] = {"key": key, "outputs": list(outputs), **({"info": info} if info else {})}
-    write_json(folder / RECORD, record)
+    # Read, change, write under a lock: batch workers record stages of one plant at the same time.
+    folder.mkdir(parents=True, exist_ok=True)
+    with directory_lock(folder):
+        record = _read(folder)
+        record[stage] = {"key": key, "outputs": list(outputs), **({"info": info} if info else {})}
+        write_json(folder / RECORD, record)
 
 
 def stage_info(folder: Path, stage: str) -> dict:

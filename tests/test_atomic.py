@@ -22,3 +22,43 @@ def test_outputs_get_the_mode_the_umask_gives(tmp_path, umask, mode):
         os.umask(old)
     modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in tmp_path.iterdir()}
     assert modes == {"a.json": mode, "b.png": mode, "plain": mode}
+
+
+def test_a_killed_writers_temporary_files_are_removed_and_no_others(tmp_path):
+    import socket
+    import subprocess
+    import sys
+
+    from growsplat.io.atomic import remove_stale_temporaries
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    host = socket.gethostname().split(".")[0]
+    names = {"dead": f".splats.ply.tmp-{host}-{int(dead.stdout)}.abc123.ply",
+             "alive": f".splats.ply.tmp-{host}-{os.getpid()}.def456.ply",
+             "other host": f".splats.ply.tmp-elsewhere-{int(dead.stdout)}.ghi789.ply",
+             "not ours": ".hidden.json"}  # fmt: skip
+    (tmp_path / "day").mkdir()
+    for name in names.values():
+        (tmp_path / "day" / name).write_bytes(b"partial")
+    assert remove_stale_temporaries(tmp_path) == [tmp_path / "day" / names["dead"]]
+    assert sorted(p.name for p in (tmp_path / "day").iterdir()) == sorted(v for k, v in names.items() if k != "dead")
+
+
+def _mark_many(folder, prefix):
+    from growsplat.stages import mark_done
+
+    for i in range(300):
+        mark_done(folder, f"{prefix}{i}", "key", [])
+
+
+def test_stages_recorded_by_two_processes_at_once_are_all_kept(tmp_path):
+    import json
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")
+    workers = [context.Process(target=_mark_many, args=(tmp_path, p)) for p in ("a", "b")]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join()
+    assert len(json.loads((tmp_path / "stages.json").read_text())) == 600

@@ -63,3 +63,21 @@ def test_cpu_commands_print_no_warp_driver_warning():
     code = "from growsplat.warp_runtime import default_device; print(default_device())"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0 and "NVIDIA CUDA driver" not in out.stderr, out.stderr
+
+
+def test_demo_regenerates_a_plant_folder_a_killed_demo_left_half_written(tmp_path):
+    from growsplat.commands.demo import DemoSize, ensure_plant
+
+    size = DemoSize(48, 40, 2, 10, 1000, (32, 24), 2)
+    folder = ensure_plant(tmp_path / "plant", size, "cpu")
+    truth = (folder / "ground_truth.json").read_bytes()
+    (folder / "ground_truth.json").unlink()  # killed before the generator's last file
+    day = sorted(p for p in folder.iterdir() if p.name[:1].isdigit())[1]
+    (day / "images" / "cam_00.png").write_bytes(b"half")
+    assert ensure_plant(folder, size, "cpu") == folder
+    assert (folder / "ground_truth.json").read_bytes() == truth
+    assert (day / "images" / "cam_00.png").read_bytes()[:4] == b"\x89PNG"
+    (folder / "my_notes.txt").write_text("not the generator's")  # a folder with other files is left alone
+    (folder / "ground_truth.json").unlink()
+    with pytest.raises(FileExistsError, match="not empty"):
+        ensure_plant(folder, size, "cpu")

@@ -74,7 +74,18 @@ def test_every_output_exists_and_opens(plant, finished):
     assert transforms[0]["T_prev_k"] is None and transforms[0]["T_W_k"] is not None
     assert [d["registered_to"] for d in transforms[1:]] == [records[0].date, records[1].date]
     # no temporary file is left behind by the atomic writes
-    assert not [p for p in out.rglob(".*") if p.is_file()]
+    assert not [p for p in out.rglob(".*") if p.is_file() and p.name != ".growsplat.lock"]
+
+
+def test_register_verb_leaves_runs_transforms_json_alone(finished):
+    from growsplat.cli import main
+
+    out, records = finished
+    before = (out / "transforms.json").read_bytes()
+    assert main(["register", str(out), "--device", "cpu"]) in (0, 2)
+    assert (out / "transforms.json").read_bytes() == before
+    chain = json.loads((out / "registration_chain.json").read_text())
+    assert [d["date"] for d in chain["days"]] == [r.date for r in records]
 
 
 def test_registration_and_world_frame_against_ground_truth(plant, finished):
@@ -175,6 +186,17 @@ def test_bad_input_fails_before_any_output(plant, tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+def test_a_second_run_on_a_folder_in_use_is_refused_and_changes_nothing(plant, tmp_path):
+    from growsplat.io.atomic import folder_lock
+    from growsplat.pipeline import OUT_LOCK
+
+    out = tmp_path / "out"
+    with folder_lock(out, OUT_LOCK):  # as a first run holds it (the lock is per open file)
+        with pytest.raises(OutputError, match="in use by growsplat pid .*choose another --out"):
+            run(plant, out, FAST, "cpu", progress=False)
+    assert sorted(p.name for p in out.iterdir()) == [OUT_LOCK]
+
+
 def test_unwritable_output_folder_is_reported_before_work(plant, tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("a file where the output folder should go")
@@ -273,7 +295,7 @@ def test_disk_full_leaves_no_partial_file_and_a_rerun_finishes(plant, tmp_path, 
     with pytest.raises(OSError, match="No space left"):
         run(plant, out, FAST, "cpu", progress=False)
     monkeypatch.setattr(os, "replace", real_replace)
-    assert not [p for p in out.rglob(".*") if p.is_file()], "a temporary file was left behind"
+    assert not [p for p in out.rglob(".*") if p.is_file() and p.name != ".growsplat.lock"], "a temporary file was left behind"
     assert not (out / second / "splats.ply").exists() and (out / first / "splats.ply").exists()
     records = run(plant, out, FAST, "cpu", progress=False)
     assert all((out / r.date / "splats.ply").exists() for r in records) and (out / "summary.json").exists()

@@ -57,8 +57,15 @@ def ensure_plant(folder: Path, size: DemoSize, device) -> Path:
         if meta.get("seed") == SEED and meta.get("image_size") == [size.width_px, size.height_px] \
                 and len(meta.get("days", [])) == size.days:  # fmt: skip
             return folder
+    # A demo killed while generating leaves the generator's folders without ground_truth.json (it is
+    # written last): the plant is regenerated over them, as over an earlier demo's of another size.
+    from growsplat.data import is_date
+
+    ours = folder.is_dir() and all(p.name == "calibration" or is_date(p.name) or p.name.startswith((".", "ground_truth"))
+                                   for p in folder.iterdir())  # fmt: skip
     print(f"generating the synthetic plant in {folder} ({size.days} days, {size.width_px}x{size.height_px} px)")
-    return generate(folder, size.days, size.width_px, size.height_px, SEED, device, overwrite=truth.is_file(), progress=True)
+    return generate(folder, size.days, size.width_px, size.height_px, SEED, device, overwrite=truth.is_file() or ours,
+                    progress=True)  # fmt: skip
 
 
 def compare_with_truth(plant: Path, records) -> None:

@@ -89,5 +89,5 @@ def register_sequence(clouds: list[Cloud], names: list[str], config: PairConfig 
 
 
 def write_transforms(path: str | os.PathLike, seq: Sequence) -> None:
-    """Write the chain as transforms.json (atomically)."""
+    """Write the chain (Sequence.to_json) to ``path`` atomically."""
     write_json(path, seq.to_json())
