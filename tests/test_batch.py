@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import distributed
+import numpy as np
 import pytest
 
 from growsplat import batch
@@ -86,8 +87,29 @@ def assert_same_outputs(out: Path, reference: Path) -> None:
             assert (out / day / name).read_bytes() == (reference / day / name).read_bytes(), (out, day, name)
         reg = [json.loads((folder / day / "registration.json").read_text()) for folder in (out, reference)]
         assert _without_timing(reg[0]) == _without_timing(reg[1])
-        assert (out / day / "orbit.mp4").is_file()
-    assert (out / "growth.mp4").is_file()
+        assert_same_video(out / day / "orbit.mp4", reference / day / "orbit.mp4", frames=3)
+    assert_same_video(out / "growth.mp4", reference / "growth.mp4", frames=None)
+
+
+def video_frames(path: Path) -> np.ndarray:
+    """Every decoded frame of a video, (N, H, W, 3) uint8."""
+    import cv2
+
+    capture, frames = cv2.VideoCapture(str(path)), []
+    ok, frame = capture.read()
+    while ok:
+        frames.append(frame)
+        ok, frame = capture.read()
+    return np.array(frames)
+
+
+def assert_same_video(path: Path, reference: Path, frames: int | None) -> None:
+    """The video decodes to the reference's frames (``frames`` of the orbit's 32 x 24 px, when given)."""
+    got, want = video_frames(path), video_frames(reference)
+    assert got.shape == want.shape and got.shape[1:] == (24, 32, 3), (path, got.shape)
+    assert frames is None or len(got) == frames, (path, len(got))
+    assert np.abs(got.astype(int) - want.astype(int)).max() <= 2, path
+    assert got.max() > got.min(), path  # something was rendered
 
 
 # ------------------------------------------------------------------------------ the batch itself

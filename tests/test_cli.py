@@ -33,7 +33,19 @@ def test_validate_reports_problems_with_exit_code(tmp_path, capsys):
 def test_export_writes_transforms(tmp_path):
     make_plant(tmp_path / "plant")
     assert main(["export", str(tmp_path / "plant"), "--day", "2026-03-03", "--out", str(tmp_path / "ns")]) == 0
-    assert (tmp_path / "ns" / "transforms.json").is_file() and (tmp_path / "ns" / "images" / "cam_02.png").is_file()
+    import json
+
+    import numpy as np
+
+    from growsplat.data import load_plant
+    from growsplat.io.images import read_image
+
+    frames = json.loads((tmp_path / "ns" / "transforms.json").read_text())["frames"]
+    plant = load_plant(tmp_path / "plant")
+    day, cam = plant.days[1], plant.rig.cameras[2]
+    assert [f["file_path"] for f in frames] == [f"images/{c}.png" for c in plant.rig.names]
+    exported = read_image(tmp_path / "ns" / frames[2]["file_path"])
+    assert np.array_equal(exported, cam.undistort_image(read_image(day.image_paths[2])))
 
 
 @pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="this machine has CUDA")

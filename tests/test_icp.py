@@ -11,7 +11,9 @@ from parity import case, cpu_results
 
 @pytest.fixture(scope="module")
 def reg():
-    return pytest.importorskip("open3d").pipelines.registration
+    import open3d as o3d
+
+    return o3d.pipelines.registration
 
 
 def to_o3d(cloud):

@@ -111,7 +111,7 @@ def test_radius_search_matches_ball_point():
 
 
 def test_pca_normals_match_open3d():
-    o3d = pytest.importorskip("open3d")
+    import open3d as o3d
     rng = np.random.default_rng(4)
     u = rng.random((2000, 2))
     pts = np.c_[u, 0.1 * np.sin(5 * u[:, 0]) * np.cos(4 * u[:, 1])]

@@ -103,10 +103,12 @@ def test_registration_and_world_frame_against_ground_truth(plant, finished):
     # W: origin at the stem base, +z up the stem (the plant frame P of the generator, up to yaw)
     stem_base_rig, up_rig = first.T_rig_plant[:3, 3], first.T_rig_plant[:3, 2]
     W_origin_rig, W_up_rig = invert_transform(T_W_0)[:3, 3], invert_transform(T_W_0)[:3, 2]
-    assert np.linalg.norm(W_origin_rig - stem_base_rig) < 0.1 * first.plant_height_m
-    assert np.degrees(np.arccos(np.clip(W_up_rig @ up_rig, -1, 1))) < 5.0
+    # Measured: the origin 0.33 % of the height from the stem base, +z 0.86 deg from the stem,
+    # heights 2.3-2.6 % short (the 99.5 % quantile of the trained cloud); bounds at 2-3x those.
+    assert np.linalg.norm(W_origin_rig - stem_base_rig) < 0.01 * first.plant_height_m
+    assert np.degrees(np.arccos(np.clip(W_up_rig @ up_rig, -1, 1))) < 2.0
     for r in records:
-        assert abs(r.plant_height_m - truth[r.date].plant_height_m) < 0.15 * truth[r.date].plant_height_m
+        assert abs(r.plant_height_m - truth[r.date].plant_height_m) < 0.05 * truth[r.date].plant_height_m
 
 
 def test_rerun_recording_holds_the_entity_tree(finished):

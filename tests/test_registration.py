@@ -1,8 +1,8 @@
 """Registration across growth on the synthetic plant (ground truth from the generator), CLI and chain.
 
 ``test_ten_day_chain_within_half_a_degree_and_half_a_percent`` checks the accuracy target (every
-pair and the composed chain within 0.5 deg and 0.5 % of the plant height); the other bounds are
-loose on purpose (small, sparse clouds that test the mechanics).
+pair and the composed chain within 0.5 deg and 0.5 % of the plant height); the other bounds sit
+at about twice what each test measured (stated beside it), on sparse 3000-point clouds.
 """
 
 import json
@@ -24,10 +24,9 @@ from growsplat.synthetic import GrowthParams, SyntheticConfig, day_point_cloud, 
 CONFIG = PairConfig()
 
 
-@pytest.fixture(scope="module")
-def days():
+def synthetic_days(seed: int) -> list:
     """Four synthetic capture days in their rig frames: (cloud, T_rig_plant, plant height)."""
-    params = GrowthParams(seed=3)
+    params = GrowthParams(seed=seed)
     config = SyntheticConfig(growth=params, points_per_day=3000, point_noise_m=0.0005)
     out = []
     for d in range(4):
@@ -38,12 +37,21 @@ def days():
     return out
 
 
-def test_consecutive_days_register_despite_growth_and_random_yaw(days):
-    for (older, T_o, height), (newer, T_n, _) in zip(days[:-1], days[1:]):
+@pytest.fixture(scope="module")
+def days():
+    return synthetic_days(3)
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_consecutive_days_register_despite_growth_and_random_yaw(days, seed):
+    # Sparse clouds (3000 points): measured on seeds 3-5 at most 0.24 deg and 0.39 % of the height
+    # (the rig frame's origin is at the pot), so the bounds leave a 2x margin.
+    clouds = days if seed == 3 else synthetic_days(seed)
+    for (older, T_o, height), (newer, T_n, _) in zip(clouds[:-1], clouds[1:]):
         result = register_pair(newer, older, CONFIG)
         rot, t = transform_error(result.T_target_source, T_o @ invert_transform(T_n))
         assert result.ok, result.reason
-        assert rot < 2.0 and t < 0.08 * height, (rot, t / height)
+        assert rot < 0.5 and t < 0.008 * height, (rot, t / height)
         assert result.candidates[0]["score"] > 0.8
 
 
@@ -80,8 +88,9 @@ def test_world_frame_at_stem_base_and_chain(days):
     for k in range(1, len(days)):
         assert seq.days[k].ok and seq.days[k].prev == f"day{k - 1}"
         T_0k = invert_transform(T_W_rig0) @ seq.days[k].T_W_k
-        rot, _ = transform_error(T_0k, days[0][1] @ invert_transform(days[k][1]))
-        assert rot < 4.0
+        rot, t = transform_error(T_0k, days[0][1] @ invert_transform(days[k][1]))
+        # The three pairs measure 0.03-0.24 deg and up to 0.39 % (test above); the chain adds them.
+        assert rot < 1.0 and t < 0.01 * days[k][2], (rot, t / days[k][2])
 
 
 def test_unrelated_cloud_fails_and_chain_continues(days, tmp_path):
@@ -112,7 +121,9 @@ def test_align_cli_millimetres_text_and_exit_code_2(days, tmp_path):
     T_m = T.copy()
     T_m[:3, 3] /= 1000.0
     rot, t = transform_error(T_m, T_o @ invert_transform(T_n))
-    assert rot < 2.0 and t < 0.08 * height
+    # Level auto between files takes the axis path and solves the tilt from the two stem fits
+    # and the fine step: measured 1.49 deg / 1.11 % (the rig levels reach 0.24 deg / 0.31 % here).
+    assert rot < 2.5 and t < 0.02 * height, (rot, t / height)
     write_cloud_ply(tmp_path / "blob.ply", Cloud(np.random.default_rng(1).normal(0, 0.05, (2000, 3)) * [1, 0.2, 0.02]))
     bad = run_cli("align", tmp_path / "blob.ply", tmp_path / "old.xyzrgb")
     assert bad.returncode == 2 and "failed its checks" in bad.stderr and bad.stdout == ""
@@ -174,7 +185,7 @@ def test_plant_frame_finds_stem_base(days):
 
 
 def test_feature_hypotheses_join_the_search(days):
-    pytest.importorskip("open3d")
+    import open3d  # noqa: F401 - a hard dependency: a broken install fails here, it is not skipped
     from growsplat.register.coarse import feature_hypotheses
 
     (older, T_o, height), (newer, T_n, _) = days[1], days[2]
@@ -183,7 +194,7 @@ def test_feature_hypotheses_join_the_search(days):
     config = PairConfig(coarse=CoarseConfig(use_features=True))
     result = register_pair(newer, older, config, rng=np.random.default_rng(0))
     rot, t = transform_error(result.T_target_source, T_o @ invert_transform(T_n))
-    assert result.ok and rot < 2.0 and t < 0.08 * height
+    assert result.ok and rot < 0.5 and t < 0.008 * height, (rot, t / height)  # measured 0.24 deg / 0.31 %
 
 
 def test_stem_frame_near_the_hint_moves_with_the_cloud(days):
@@ -238,12 +249,15 @@ def test_answer_does_not_depend_on_where_the_source_stands(days, tilt_deg, lift_
     # the growth ICP's to the jitter of its last iterations (it ends at max_iteration, with steps of
     # ~1e-4 rad as correspondences switch; its fittest start may differ by that: 0.0125 deg seen),
     # the others' to rounding.
-    (older, _, height), (newer, _, _) = days[1], days[2]
+    # Without an up hint days 1 -> 2 are refused (the stem fit takes a petiole: 169 deg off, fitness
+    # 0.17), and a refusal's invariance says little: days 0 -> 1 register (1.95 deg / 1.98 %).
+    pair = (days[0], days[1]) if config.coarse.up is None else (days[1], days[2])
+    (older, _, height), (newer, _, _) = pair
     tilt = rotvec_to_rotmat(np.radians(tilt_deg) * np.array([0.6, 0.8, 0.0]))
     T_place = make_transform(tilt @ rot_z(np.radians(-118.0)), [0.031, -0.017, lift_m])
     first = register_pair(newer, older, config)
     moved = register_pair(newer.transformed(T_place), older, config)
-    assert first.ok == moved.ok
+    assert first.ok and moved.ok, (first.reason, moved.reason)
     rot, t = transform_error(moved.T_target_source @ T_place, first.T_target_source)
     rot_tol_deg, t_tol = (2e-2, 1e-3) if config.fine == "growth" else (1e-5, 1e-5)
     assert rot < rot_tol_deg and t < t_tol * height, (rot, t / height)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import plyfile
 import pytest
 import torch
 from reference_renderer import look_at_camera, random_splats
@@ -14,8 +15,6 @@ from growsplat.io.camera_json import CameraJsonError, read_camera_json, write_ca
 from growsplat.io.images import read_image
 from growsplat.io.splat_ply import SplatPlyError, read_splat_ply, splat_ply_properties, write_splat_ply
 from growsplat.raster import rasterize
-
-plyfile = pytest.importorskip("plyfile")
 
 
 @pytest.mark.parametrize("degree", [0, 1, 3])

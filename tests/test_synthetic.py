@@ -158,7 +158,7 @@ def _scene(params: GrowthParams, day: int) -> Mesh:
 
 
 def _open3d_scene(mesh: Mesh):
-    o3d = pytest.importorskip("open3d")
+    import open3d as o3d
     scene = o3d.t.geometry.RaycastingScene()
     vertices, faces = mesh.vertices.astype(np.float32), mesh.faces.astype(np.uint32)
     scene.add_triangles(o3d.core.Tensor(vertices), o3d.core.Tensor(faces))
@@ -171,7 +171,7 @@ def _reference_cast(rig, mesh: Mesh):
     Returns per camera (face index or -1, barycentrics (u, v) for (1-u-v) v0 + u v1 + v v2, unit
     world ray directions), each over the H x W pixel centres.
     """
-    o3d = pytest.importorskip("open3d")
+    import open3d as o3d
     scene = _open3d_scene(mesh)
     ys, xs = np.mgrid[0:H, 0:W]
     pixels = np.stack([xs, ys], -1).reshape(-1, 2).astype(np.float64)
@@ -322,7 +322,7 @@ def test_generate_writes_a_valid_deterministic_dataset(tmp_path):
 
 
 def _distance_to_surface(mesh: Mesh, points: np.ndarray) -> np.ndarray:
-    o3d = pytest.importorskip("open3d")
+    import open3d as o3d
     return _open3d_scene(mesh).compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
 
 
@@ -330,7 +330,7 @@ def test_ground_truth_puts_the_plant_where_its_masks_are(tmp_path):
     """Read back from disk (HALCON rig, mesh PLY, T_rig_plant, mask PNG): plant points that a camera
     sees first, projected by DivisionCamera.project to within 0.05 px of a pixel centre, lie on mask
     pixels (but for silhouette slivers); with another day's placement most do not; pot points never do."""
-    o3d = pytest.importorskip("open3d")
+    import open3d as o3d
     from growsplat.io.halcon import read_halcon_rig
     from growsplat.io.images import read_mask
 
