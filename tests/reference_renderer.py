@@ -1,6 +1,7 @@
 """Dense pure-torch reference of growsplat.raster (tests only): every pixel against every Gaussian.
 
-An independent statement of the rendering model of growsplat/raster.py, written with torch ops so
+An independent statement of the rendering model of growsplat/raster.py (its quaternion rotation
+included), written with torch ops so
 that autograd supplies its gradients and it runs in float64: EWA projection with the 0.3 px^2
 dilation and the 1.3 x FOV clamp of the Jacobian, near plane z > 0.01 m, per-pixel alpha
 min(0.99, o exp(-q / 2)) kept where q <= 9 and alpha >= 1/255, depth order, stop once the
@@ -17,12 +18,35 @@ import numpy as np
 import torch
 
 from growsplat.camera import PinholeCamera
-from growsplat.geometry import quat_to_rotmat, rot_x, rot_y
+from growsplat.geometry import rot_x, rot_y
 from growsplat.splats import Splats
 
 NEAR_M = 0.01
 DILATION = 0.3
 FOV_CLAMP = 1.3
+
+
+def hamilton(a, b):
+    """Quaternion product a b of (..., 4) arrays or tensors stored w, x, y, z."""
+    aw, ax, ay, az = (a[..., i] for i in range(4))
+    bw, bx, by, bz = (b[..., i] for i in range(4))
+    parts = [aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+             aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw]  # fmt: skip
+    return torch.stack(parts, -1) if isinstance(a, torch.Tensor) else np.stack(parts, -1)
+
+
+def rotation_from_quaternion(q):
+    """(..., 3, 3) rotations of (..., 4) quaternions (w, x, y, z; normalised here), built apart from
+    growsplat.geometry.quat_to_rotmat: column i is the vector part of q e_i q* (Hamilton products)."""
+    torch_input = isinstance(q, torch.Tensor)
+    unit = q / (q.norm(dim=-1, keepdim=True) if torch_input else np.linalg.norm(q, axis=-1, keepdims=True))
+    conj = unit * (torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=q.dtype) if torch_input else np.array([1.0, -1, -1, -1]))
+    columns = []
+    for i in range(3):
+        e = torch.zeros_like(unit) if torch_input else np.zeros_like(unit)
+        e[..., i + 1] = 1.0
+        columns.append(hamilton(hamilton(unit, e), conj)[..., 1:])
+    return torch.stack(columns, -1) if torch_input else np.stack(columns, -1)
 
 
 def sh_basis(dirs: torch.Tensor, degree: int) -> torch.Tensor:
@@ -74,7 +98,7 @@ def render_reference(
     p = s.means @ R.T + t
     visible = p[:, 2] > NEAR_M
     z = torch.where(visible, p[:, 2], torch.ones_like(p[:, 2]))
-    rot = quat_to_rotmat(s.quats)
+    rot = rotation_from_quaternion(s.quats)
     M = R @ rot * torch.exp(s.log_scales)[:, None, :]
     cov_cam = M @ M.transpose(1, 2)
     w, h = camera.width, camera.height

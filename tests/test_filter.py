@@ -2,8 +2,8 @@
 
 import numpy as np
 import torch
+from reference_renderer import rotation_from_quaternion
 
-from growsplat.geometry import quat_to_rotmat
 from growsplat.register.filter import splats_to_cloud
 from growsplat.splats import Splats, rgb_to_sh_dc
 
@@ -32,7 +32,7 @@ def test_each_filter_counts_its_artefacts():
     assert counts["kept"] == len(cloud) == 2000 - 21
     np.testing.assert_allclose(cloud.colors, 0.4, atol=1e-6)
     # normals: the splat's smallest axis (local z rotated into the world)
-    R = quat_to_rotmat(d["quats"][21:])
+    R = rotation_from_quaternion(d["quats"][21:])
     np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", cloud.normals, R[:, :, 2])), 1.0, atol=1e-5)
 
 

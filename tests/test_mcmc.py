@@ -10,13 +10,13 @@ import torch
 from scipy import integrate
 
 from growsplat.camera import PinholeCamera
-from growsplat.geometry import quat_to_rotmat
 from growsplat.kernels import mcmc as kernels
 from growsplat.raster import rasterize
 from growsplat.recon.config import ReconConfig
 from growsplat.recon.mcmc import MCMCStrategy
 from growsplat.splats import Splats, rgb_to_sh_dc
 from parity import case, cpu_results
+from reference_renderer import rotation_from_quaternion
 
 
 def paper_scale_factor(opacity: float, n: int) -> tuple[float, float]:
@@ -157,7 +157,7 @@ def test_noise_is_gated_by_opacity_and_shaped_by_the_covariance():
     n = 20_000
     quat = torch.tensor([0.9, 0.2, -0.3, 0.1])
     log_scale = torch.log(torch.tensor([0.3, 0.1, 0.05]))
-    R = quat_to_rotmat(quat.double())
+    R = rotation_from_quaternion(quat.double())
     sigma = R @ torch.diag(torch.exp(2 * log_scale.double())) @ R.T
     spread = {}
     for opacity in (0.9, 0.05, 0.001):

@@ -5,7 +5,7 @@ import pytest
 
 from growsplat.data import load_plant
 from growsplat.io.images import read_image
-from growsplat.io.nerfstudio import export_transforms, kappa_to_opencv, mapping_error_px, read_transforms, series_to_opencv
+from growsplat.io.nerfstudio import export_transforms, mapping_error_px, read_transforms
 
 from conftest import make_plant
 
@@ -31,7 +31,14 @@ def test_transforms_json_round_trip(tmp_path, mode):
             assert all(v == 0.0 for v in frame.distortion.values())
             assert np.array_equal(read_image(frame.image_path), cam.undistort_image(read_image(source)))
         else:
-            assert frame.distortion == {"kappa": kappa_to_opencv, "series": series_to_opencv}[mode](cam)
+            # The mappings written out here (module doc), not through the exporter's functions.
+            k, f = cam.kappa_per_m2, cam.focus_m
+            if mode == "kappa":
+                k1 = -k / np.hypot(cam.width, cam.height)
+                want = {"k1": k1, "k2": k1**2, "k3": 0.0, "k4": 0.0}
+            else:
+                want = {"k1": k * f**2, "k2": 2 * (k * f**2) ** 2, "k3": 5 * (k * f**2) ** 3, "k4": 14 * (k * f**2) ** 4}
+            assert frame.distortion == pytest.approx({**want, "p1": 0.0, "p2": 0.0}, rel=1e-12, abs=1e-300)
             assert frame.image_path.resolve() == source.resolve()
         # nerfstudio's cx counts from the image corner, ours from the first pixel centre
         raw = data["frames"][plant.rig.names.index(cam.name)]
