@@ -130,15 +130,20 @@ class Logger:
         return self
 
     def __exit__(self, *exc) -> None:
-        self.close()
+        self.close(*exc)
 
-    def close(self) -> None:
-        """Flush and end the recording (idempotent)."""
+    def close(self, *exc) -> None:
+        """Flush and end the recording (idempotent). With the exception of a run that died
+        (``exc`` as ``__exit__`` gets it), a ``save:`` sink's partial recording is dropped and the
+        file at its path, if any, stays as it was."""
         if self._rec is not None:
             self._rec.flush()
             self._rec.disconnect()
             self._rec = None
-        self._finish.close()
+        if exc and exc[0] is not None:
+            self._finish.__exit__(*exc)
+        else:
+            self._finish.close()
 
     def _at_day(self, day: int) -> None:
         self._rec.reset_time()

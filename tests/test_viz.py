@@ -184,3 +184,16 @@ def test_null_logger_imports_nothing_and_does_nothing():
 def test_bad_sink_names_the_accepted_forms(sink):
     with pytest.raises(ValueError, match="save:FILE.rrd"):
         open_logger(sink)
+
+
+def test_a_run_that_dies_keeps_the_previous_recording(tmp_path):
+    path = tmp_path / "run.rrd"
+    with open_logger(f"save:{path}", recording_name="first") as logger:
+        logger.log_world_plant(0, Cloud(np.zeros((3, 3))))
+    good = path.read_bytes()
+    with pytest.raises(RuntimeError, match="killed mid-run"):
+        with open_logger(f"save:{path}", recording_name="second") as logger:
+            logger.log_world_plant(0, Cloud(np.ones((5, 3))))
+            raise RuntimeError("killed mid-run")
+    assert path.read_bytes() == good
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.rrd"]  # no partial file left
