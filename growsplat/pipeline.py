@@ -23,6 +23,7 @@ work, and a changed setting redoes only the stages it reaches.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import sys
 from dataclasses import asdict, dataclass, field
@@ -168,11 +169,24 @@ def reconstruct_day(plant: Plant, k: int, out: Path, config: RunConfig, device, 
         write_splat_ply(folder / "splats.ply", result.splats)
         write_json(folder / "metrics.json", metrics)
         mark_done(folder, "reconstruct", recon_key, ["splats.ply", "metrics.json"])
+    elif log:
+        # A resumed run's recording holds the finished days too, from their stored outputs (the
+        # training curve as its final values, which is what metrics.json keeps).
+        views = day_views(day, plant.rig, config.image_scale)
+        log.log_views(k, [crop_to_mask(v, config.crop_margin) for v in views] if config.crop_margin is not None
+                      else views)  # fmt: skip
+        if day.points_path is not None:
+            log.log_points_init(k, read_cloud(day.points_path))
+        trained = json.loads((folder / "metrics.json").read_text())["train"]
+        hook = log.training_hook(k)
+        if hook:
+            hook(trained["iterations"] - 1, {"loss": trained["final_loss"], "psnr": trained["train_psnr_masked"],
+                                             "gaussians": float(trained["gaussians"])})  # fmt: skip
     cloud_key = fingerprint("cloud", recon_key, config.filter)
+    if log:
+        log.log_splats(k, read_splat_ply(folder / "splats.ply"))
     if not is_done(folder, "cloud", cloud_key):
         splats = read_splat_ply(folder / "splats.ply")
-        if log:
-            log.log_splats(k, splats)
         cloud, report = splats_to_cloud(splats, config.filter, warp_device(device))
         write_cloud_ply(folder / "cloud.ply", cloud)
         mark_done(folder, "cloud", cloud_key, ["cloud.ply"], report)
@@ -196,7 +210,12 @@ def register_day(plant: Plant, k: int, reference: int | None, out: Path, keys: d
     else:
         key = fingerprint("register", keys[day.date], keys[plant.days[reference].date], config.register)
     if is_done(folder, "register", key):
-        return stage_info(folder, "register")
+        info = stage_info(folder, "register")
+        if log and info.get("reference") and info.get("T_prev_k") is not None:
+            older = read_cloud(Path(out) / info["reference"] / "cloud.ply")
+            log.log_registration(k, read_cloud(folder / "cloud.ply"), older, np.asarray(info["T_prev_k"]),
+                                 0.01 * _extent_m(older))  # fmt: skip
+        return info
     cloud = read_cloud(folder / "cloud.ply")
     reference_date = None if reference is None else plant.days[reference].date
     try:

@@ -111,11 +111,17 @@ def test_registration_and_world_frame_against_ground_truth(plant, finished):
         assert abs(r.plant_height_m - truth[r.date].plant_height_m) < 0.05 * truth[r.date].plant_height_m
 
 
-def test_rerun_recording_holds_the_entity_tree(finished):
+@pytest.mark.parametrize("resumed", [False, True])
+def test_rerun_recording_holds_the_entity_tree(plant, finished, tmp_path, resumed):
+    # Resumed: every stage is finished, so the recording is made from the stored outputs alone.
     from rerun.chunk import RrdReader
 
     out, _ = finished
-    schema = RrdReader(out / "run.rrd").store().schema()
+    recording = out / "run.rrd"
+    if resumed:
+        recording = tmp_path / "resumed.rrd"
+        run(plant, out, CONFIG, "cpu", f"save:{recording}", progress=False)
+    schema = RrdReader(recording).store().schema()
     paths = set(schema.entity_paths())
     for expected in ("/rig/cam_03", "/rig/cam_03/image", "/rig/cam_03/mask", "/day/points_init", "/train/loss",
                      "/day/splats", "/register/source", "/register/target", "/register/correspondences",
