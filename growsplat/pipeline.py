@@ -125,6 +125,12 @@ def prepare_output(out: Path) -> Path:
 
 
 # ------------------------------------------------------------------------------ per-day stages
+def training_views(plant: Plant, k: int, config: RunConfig) -> list:
+    """Day k's usable views as training and evaluation see them: scaled, cut to their masks."""
+    views = day_views(plant.days[k], plant.rig, config.image_scale)
+    return views if config.crop_margin is None else [crop_to_mask(v, config.crop_margin) for v in views]
+
+
 def reconstruct_day(plant: Plant, k: int, out: Path, config: RunConfig, device, log=None, progress=True) -> str:
     """Stages 1-2 for day k: S_k (splats.ply, metrics.json) and C_k (cloud.ply).
 
@@ -151,9 +157,7 @@ def reconstruct_day(plant: Plant, k: int, out: Path, config: RunConfig, device, 
                             rig_to_dict(plant.rig), config.recon, config.image_scale, config.crop_margin,
                             holdout, sorted(day.skipped_cameras()))  # fmt: skip
     if not is_done(folder, "reconstruct", recon_key):
-        views = day_views(day, plant.rig, config.image_scale)
-        if config.crop_margin is not None:
-            views = [crop_to_mask(v, config.crop_margin) for v in views]
+        views = training_views(plant, k, config)
         train_views = [v for v in views if v.name not in holdout]
         init = read_cloud(day.points_path) if day.points_path is not None else None
         if log:
@@ -172,21 +176,18 @@ def reconstruct_day(plant: Plant, k: int, out: Path, config: RunConfig, device, 
     elif log:
         # A resumed run's recording holds the finished days too, from their stored outputs (the
         # training curve as its final values, which is what metrics.json keeps).
-        views = day_views(day, plant.rig, config.image_scale)
-        log.log_views(k, [crop_to_mask(v, config.crop_margin) for v in views] if config.crop_margin is not None
-                      else views)  # fmt: skip
+        log.log_views(k, training_views(plant, k, config))
         if day.points_path is not None:
             log.log_points_init(k, read_cloud(day.points_path))
         trained = json.loads((folder / "metrics.json").read_text())["train"]
-        hook = log.training_hook(k)
-        if hook:
-            hook(trained["iterations"] - 1, {"loss": trained["final_loss"], "psnr": trained["train_psnr_masked"],
-                                             "gaussians": float(trained["gaussians"])})  # fmt: skip
+        log.training_hook(k)(trained["iterations"] - 1, {"loss": trained["final_loss"], "psnr": trained["train_psnr_masked"],
+                                                        "gaussians": float(trained["gaussians"])})  # fmt: skip
     cloud_key = fingerprint("cloud", recon_key, config.filter)
+    cloud_done = is_done(folder, "cloud", cloud_key)
+    splats = read_splat_ply(folder / "splats.ply") if log or not cloud_done else None
     if log:
-        log.log_splats(k, read_splat_ply(folder / "splats.ply"))
-    if not is_done(folder, "cloud", cloud_key):
-        splats = read_splat_ply(folder / "splats.ply")
+        log.log_splats(k, splats)
+    if not cloud_done:
         cloud, report = splats_to_cloud(splats, config.filter, warp_device(device))
         write_cloud_ply(folder / "cloud.ply", cloud)
         mark_done(folder, "cloud", cloud_key, ["cloud.ply"], report)

@@ -126,6 +126,11 @@ class Logger:
         """Whether anything is logged; callers may skip preparing data for a disabled logger."""
         return self._rec is not None
 
+    def __bool__(self) -> bool:
+        # ``if log:`` then skips reading files for a run without a sink (the pipeline re-logs a
+        # resumed run's finished stages from disk only when something records them).
+        return self.enabled
+
     def __enter__(self) -> "Logger":
         return self
 

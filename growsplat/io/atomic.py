@@ -22,8 +22,12 @@ TEMP_TAG = "tmp-"
 _TEMP_NAME = re.compile(r"^\..+\.tmp-(?P<host>[^.]*)-(?P<pid>\d+)\.")
 
 
+def _host() -> str:
+    return socket.gethostname().split(".")[0]
+
+
 def _owner() -> str:
-    return f"{socket.gethostname().split('.')[0]}-{os.getpid()}"
+    return f"{_host()}-{os.getpid()}"
 
 
 @contextlib.contextmanager
@@ -79,7 +83,7 @@ def remove_stale_temporaries(folder: str | os.PathLike) -> list[Path]:
     """Remove, under ``folder``, the temporary files of :func:`atomic_path` whose writer is dead (a
     process of this host that no longer runs); returns them. Another host's files are kept: its
     process may still be writing (a shared file system)."""
-    host, removed = socket.gethostname().split(".")[0], []
+    host, removed = _host(), []
     for path in Path(folder).rglob(".*"):
         match = _TEMP_NAME.match(path.name)
         if match is None or match["host"] != host or not path.is_file() or _alive(int(match["pid"])):
