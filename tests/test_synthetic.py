@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -9,21 +10,35 @@ import pytest
 from parity import case, cpu_results
 
 from growsplat.camera import DivisionCamera
+from growsplat.cloud import Cloud
 from growsplat.geometry import invert_transform, is_rotation, rotation_angle_deg, transform_points
+from growsplat.io.cloud_io import (
+    CloudFileError,
+    read_cloud,
+    read_labelled_cloud_ply,
+    write_cloud_ply,
+    write_labelled_cloud_ply,
+)
 from growsplat.kernels.raycast import DivisionIntrinsics, division_ray
+from growsplat.organs import STEM, UNASSIGNED, leaf_organ_id
 from growsplat.synthetic import (
     PART_LEAF,
+    PART_PETIOLE,
     PART_POT,
+    PART_STEM,
     GrowthParams,
     Mesh,
     Shading,
     SyntheticConfig,
     capture_ages_days,
     capture_dates,
+    day_labelled_point_cloud,
+    day_point_cloud,
     generate,
     leaf_area_m2,
     leaf_count,
     make_rig,
+    organ_truth,
     placement,
     plant_height_m,
     plant_mesh,
@@ -31,8 +46,10 @@ from growsplat.synthetic import (
     read_mesh_ply,
     render_day,
     sample_surface,
+    sample_surface_with_faces,
     write_mesh_ply,
 )
+from growsplat.synthetic.plant import _Plant
 from growsplat.warp_runtime import init
 
 wp = init()
@@ -142,6 +159,158 @@ def test_mesh_ply_round_trip(tmp_path):
     np.testing.assert_array_equal(back.face_part, mesh.face_part)
     np.testing.assert_array_equal(back.face_leaf, mesh.face_leaf)
     np.testing.assert_allclose(back.colors, mesh.colors, atol=0.5 / 255 + 1e-6)
+
+
+# --------------------------------------------------------------------------------- organ ground truth
+def _leaf_faces(mesh: Mesh, k: int, parts=(PART_LEAF,)) -> np.ndarray:
+    return np.isin(mesh.face_part, parts) & (mesh.face_leaf == k)
+
+
+@pytest.mark.parametrize("day", [0, 20])
+def test_organ_truth_measures_the_mesh_and_the_analytic_leaves(day):
+    params = GrowthParams(seed=3)
+    mesh, truth = plant_mesh(params, day), organ_truth(params, day)
+    plant = _Plant(params, capture_ages_days(params, day + 1)[-1])
+    lengths, traits = plant.leaf_lengths(), plant.traits
+    n = leaf_count(params, day)
+    assert truth["leaf_count"] == n and [leaf["id"] for leaf in truth["leaves"]] == [leaf_organ_id(k) for k in range(n)]
+    assert truth["plant_height_m"] == plant_height_m(mesh)
+    assert truth["total_leaf_area_m2"] == pytest.approx(leaf_area_m2(mesh), rel=1e-12)
+    assert sum(leaf["area_m2"] for leaf in truth["leaves"]) == pytest.approx(leaf_area_m2(mesh), rel=1e-12)
+
+    # Stem: the axis x = c z^2 has the arc length (u sqrt(1 + u^2) + asinh u) / 4c, u = 2 c H; the
+    # 24-segment polyline is shorter by far less than 1e-6. Base diameter: the tube's first ring.
+    H, c = float(plant.height_at(plant.t)), params.stem_lean_per_m
+    u = 2.0 * c * H
+    assert truth["stem"]["length_m"] == pytest.approx((u * np.sqrt(1 + u * u) + np.arcsinh(u)) / (4 * c), rel=1e-6)
+    stem = mesh.select_faces(mesh.face_part == PART_STEM)
+    base_ring = np.linalg.norm(stem.vertices[:12], axis=1)
+    np.testing.assert_allclose(2 * base_ring, truth["stem"]["base_diameter_m"], rtol=1e-12)
+
+    ns, nw = params.leaf_quads
+    # The midrib is a circular arc of angle bend <= 95 deg; a chord of each of its ns steps is shorter
+    # than the arc by at most (bend / ns)^2 / 24 (relative).
+    chord_tolerance = np.radians(params.leaf_bend_deg[1]) ** 2 / ns**2 / 24
+    heights = []
+    for k, leaf in enumerate(truth["leaves"]):
+        blade = mesh.select_faces(_leaf_faces(mesh, k))
+        assert leaf["area_m2"] == pytest.approx(blade.face_areas().sum(), rel=1e-12)
+        grid = blade.vertices.reshape(ns + 1, nw + 1, 3)
+        midrib = np.linalg.norm(np.diff(grid[:, nw // 2], axis=0), axis=1).sum()
+        blade_length = leaf["length_m"] - traits.petiole_fraction[k] * lengths[k]
+        assert blade_length == pytest.approx(midrib, rel=1e-12)
+        assert lengths[k] * (1 - chord_tolerance) <= blade_length <= lengths[k]
+        # The width profile peaks at 1 at s = 0.5^(1 / 0.65); the nearest of the 48 rows is 4e-4 below.
+        widths = np.linalg.norm(grid[:, -1] - grid[:, 0], axis=1)
+        assert leaf["max_width_m"] == pytest.approx(widths.max(), rel=1e-12)
+        width = traits.aspect[k] * lengths[k]
+        assert width * (1 - 1e-3) <= leaf["max_width_m"] <= width * (1 + 1e-12)
+        # Orientation from the mesh alone: the petiole tube's first ring is centred on the insertion.
+        petiole = mesh.select_faces(_leaf_faces(mesh, k, (PART_PETIOLE,)))
+        insertion = petiole.vertices[:6].mean(0)
+        assert leaf["insertion_height_m"] == pytest.approx(insertion[2], abs=1e-12)
+        whole = mesh.select_faces(_leaf_faces(mesh, k, (PART_PETIOLE, PART_LEAF)))
+        areas = whole.face_areas()
+        d = (whole.vertices[whole.faces].mean(1) * areas[:, None]).sum(0) / areas.sum() - insertion
+        assert leaf["inclination_deg"] == pytest.approx(np.degrees(np.arcsin(d[2] / np.linalg.norm(d))), abs=1e-9)
+        assert leaf["azimuth_deg"] == pytest.approx(np.degrees(np.arctan2(d[1], d[0])), abs=1e-9)
+        assert 0.0 < leaf["inclination_deg"] < 90.0
+        # A leaf points out along its phyllotaxis azimuth.
+        assert abs((leaf["azimuth_deg"] - np.degrees(traits.azimuth[k]) + 180) % 360 - 180) < 1.0
+        heights.append(leaf["insertion_height_m"])
+    assert np.all(np.diff(heights) >= 0) and 0.0 < heights[0] and heights[-1] <= H
+    np.testing.assert_allclose(truth["internode_lengths_m"], np.diff(heights), atol=1e-15)
+    assert len(truth["internode_lengths_m"]) == n - 1
+
+
+def test_samples_carry_their_face_and_organ():
+    params = GrowthParams(seed=3)
+    mesh = plant_mesh(params, 8)
+    n = 40000
+    points, colors, normals, faces = sample_surface_with_faces(mesh, n, np.random.default_rng(4))
+    plain = sample_surface(mesh, n, np.random.default_rng(4))
+    for a, b in zip((points, colors, normals), plain):
+        np.testing.assert_array_equal(a, b)
+    # Each (noiseless) sample lies on its face: within 1e-9 m of its plane, and the three triangles it
+    # makes with the face's edges have non-negative signed areas summing to the face's area.
+    a, b, c = (mesh.vertices[mesh.faces[faces, i]] for i in range(3))
+    unit = mesh.face_normals()[faces]
+    assert np.all(np.abs(np.einsum("nd,nd->n", points - a, unit)) < 1e-9)
+    signed = [np.einsum("nd,nd->n", np.cross(q - p, points - p), unit) for p, q in ((a, b), (b, c), (c, a))]
+    assert np.all(np.stack(signed) >= -1e-15)
+    np.testing.assert_allclose(sum(signed), 2 * mesh.face_areas()[faces], rtol=1e-9)
+    organ = mesh.face_organ()[faces]
+    part, leaf = mesh.face_part[faces], mesh.face_leaf[faces]
+    assert np.array_equal(organ == STEM, part == PART_STEM)
+    leafy = np.isin(part, (PART_PETIOLE, PART_LEAF))
+    assert np.array_equal(organ[leafy], [leaf_organ_id(k) for k in leaf[leafy]]) and np.all(organ[~leafy] == STEM)
+    # Counts per organ follow the organs' areas (binomial, 4 sigma).
+    areas = mesh.face_areas()
+    plant_area = areas[mesh.plant_faces].sum()
+    ids, counts = np.unique(organ, return_counts=True)
+    assert list(ids) == [STEM] + [leaf_organ_id(k) for k in range(leaf_count(params, 8))]
+    for i, count in zip(ids, counts):
+        share = areas[mesh.face_organ() == i].sum() / plant_area
+        assert abs(count / n - share) < 4 * np.sqrt(share * (1 - share) / n)
+    _, _, _, everything = sample_surface_with_faces(mesh, 2000, np.random.default_rng(5), plant_only=False)
+    outside = ~mesh.plant_faces[everything]
+    assert outside.any() and np.all(mesh.face_organ()[everything][outside] == UNASSIGNED)
+
+
+def test_day_cloud_labels_points_with_their_organ():
+    params = GrowthParams(seed=3)
+    config = SyntheticConfig(growth=params, points_per_day=10000)
+    in_rig = plant_mesh(params, 8).transformed(placement(params, 8))
+    points, colors, organ = day_labelled_point_cloud(in_rig, config, np.random.default_rng(6))
+    plain = day_point_cloud(in_rig, config, np.random.default_rng(6))
+    np.testing.assert_array_equal(points, plain[0])
+    np.testing.assert_array_equal(colors, plain[1])
+    assert organ.dtype == np.int32
+    assert (organ == UNASSIGNED).sum() == round(config.points_per_day * config.outlier_fraction)
+    # A labelled point lies within the sensor noise of its own organ's surface (6 sigma: a 3-D normal
+    # exceeds it with probability 1e-7 per point).
+    for i in np.unique(organ[organ != UNASSIGNED]):
+        distance = _distance_to_surface(in_rig.select_faces(in_rig.face_organ() == i), points[organ == i])
+        assert distance.max() < 6 * config.point_noise_m, f"organ {i}: {distance.max():.4f} m off its surface"
+
+
+def test_labelled_cloud_ply_round_trip_and_foreign_files(tmp_path):
+    from plyfile import PlyData, PlyElement
+
+    rng = np.random.default_rng(0)
+    points = rng.normal(0.0, 0.1, (50, 3))
+    organ = rng.integers(-1, 5, 50).astype(np.int32)
+    cloud = Cloud(points, rng.random((50, 3)).astype(np.float32))
+    write_labelled_cloud_ply(tmp_path / "l.ply", cloud, organ)
+    back, back_organ = read_labelled_cloud_ply(tmp_path / "l.ply")
+    np.testing.assert_array_equal(back.points, points.astype(np.float32))
+    np.testing.assert_allclose(back.colors, cloud.colors, atol=0.5 / 255 + 1e-6)
+    assert back_organ.dtype == np.int32 and np.array_equal(back_organ, organ)
+    np.testing.assert_array_equal(read_cloud(tmp_path / "l.ply").points, back.points)
+    # Any PLY with x y z and an integer organ: no colours, double coordinates, a short int.
+    foreign = np.empty(3, dtype=[("x", "f8"), ("y", "f8"), ("z", "f8"), ("organ", "i2")])
+    foreign["x"], foreign["y"], foreign["z"], foreign["organ"] = [1.0, 2.0, 3.0], 0.5, 0.25, [-1, 0, 7]
+    PlyData([PlyElement.describe(foreign, "vertex")], text=True).write(str(tmp_path / "f.ply"))
+    back, back_organ = read_labelled_cloud_ply(tmp_path / "f.ply")
+    assert back.colors is None and list(back_organ) == [-1, 0, 7] and back.points[2, 0] == 3.0
+    foreign = np.empty(3, dtype=[("x", "f4"), ("y", "f4"), ("z", "f4"), ("organ", "f4")])
+    PlyData([PlyElement.describe(foreign, "vertex")]).write(str(tmp_path / "float.ply"))
+    for name in ("float.ply", "missing.ply"):
+        with pytest.raises(CloudFileError, match=name):
+            read_labelled_cloud_ply(tmp_path / name)
+    write_cloud_ply(tmp_path / "plain.ply", cloud)
+    with pytest.raises(CloudFileError, match="no integer organ"):
+        read_labelled_cloud_ply(tmp_path / "plain.ply")
+    with pytest.raises(ValueError, match="organ must be"):
+        write_labelled_cloud_ply(tmp_path / "bad.ply", cloud, organ[:-1])
+
+
+def test_ground_truth_without_organs_reads_as_none(tmp_path):
+    day = {"date": "2024-03-04", "day_index": 0, "plant_age_days": 12.0, "T_rig_plant": np.eye(4).tolist(),
+           "plant_height_m": 0.05, "leaf_area_m2": 0.001, "leaf_count": 2, "mesh": "ground_truth/2024-03-04_mesh.ply"}
+    (tmp_path / "ground_truth.json").write_text(json.dumps({"days": [day]}))
+    (truth,) = read_ground_truth(tmp_path)
+    assert truth.stem is truth.leaves is truth.internode_lengths_m is truth.organs_path is None
 
 
 # ----------------------------------------------------------------------------------- rig and renderer
@@ -319,6 +488,17 @@ def test_generate_writes_a_valid_deterministic_dataset(tmp_path):
         distance = _distance_to_surface(mesh.plant_only(), in_plant_frame)
         near = (distance < 0.004).mean()
         assert 0.97 < near < 0.998, f"{day.date}: {near:.4f} of points.ply within 4 mm of the plant"
+        # The organs file: points.ply's points in the same order, each with its organ id.
+        labelled, organ = read_labelled_cloud_ply(day.organs_path)
+        plain = read_cloud(a / day.date / "points.ply")
+        np.testing.assert_array_equal(labelled.points, plain.points)
+        np.testing.assert_array_equal(labelled.colors, plain.colors)
+        expected = organ_truth(GrowthParams(seed=11), day.day_index)
+        assert set(np.unique(organ)) == {UNASSIGNED, STEM} | {leaf["id"] for leaf in expected["leaves"]}
+        assert day.stem == expected["stem"] and day.leaves == expected["leaves"]
+        np.testing.assert_array_equal(day.internode_lengths_m, expected["internode_lengths_m"])
+        assert sum(leaf["area_m2"] for leaf in day.leaves) == pytest.approx(day.leaf_area_m2, rel=1e-12)
+        assert len(day.leaves) == day.leaf_count
 
 
 def _distance_to_surface(mesh: Mesh, points: np.ndarray) -> np.ndarray:

@@ -4,7 +4,8 @@ Text: one point a line, ``x y z`` or ``x y z r g b`` (more columns are ignored),
 spaces, tabs or commas; ``#`` starts a comment. Colours above 1 are read as 0..255. PLY: a
 ``vertex`` element with x y z and optional red green blue (uchar 0..255 or float 0..1) and
 nx ny nz. Written PLYs are binary little-endian with float64 coordinates, uchar colours and float32
-normals, written atomically.
+normals, written atomically. Labelled clouds (segmentations, the generator's truth) add an int32
+``organ`` property per point (ids of growsplat.organs) and store float32 coordinates.
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ def read_cloud(path: str | os.PathLike) -> Cloud:
         text = path.read_text().replace(",", " ")
         rows = [line.split("#", 1)[0].split() for line in text.splitlines()]
         rows = [r for r in rows if r]
+        if not rows:
+            raise CloudFileError(f"{path}: holds no points")
         width = min((len(r) for r in rows), default=0)
         if width < 3:
             raise CloudFileError(f"{path}: needs at least 3 columns (x y z) on every line")
@@ -56,16 +59,24 @@ def read_cloud(path: str | os.PathLike) -> Cloud:
 
 
 def _read_ply(path: Path) -> Cloud:
+    return _cloud_from_vertex(path, _read_ply_vertex(path))
+
+
+def _read_ply_vertex(path: Path) -> np.ndarray:
+    """The structured array of a PLY's ``vertex`` element."""
     from plyfile import PlyData
 
     try:
-        ply = PlyData.read(str(path))
-        vertex = ply["vertex"]
+        vertex = PlyData.read(str(path))["vertex"].data
     except Exception as error:  # plyfile raises several types for malformed files
         raise CloudFileError(f"{path}: not a readable PLY with a vertex element ({error})") from None
-    names = vertex.data.dtype.names
-    if not all(a in names for a in "xyz"):
+    if not all(a in vertex.dtype.names for a in "xyz"):
         raise CloudFileError(f"{path}: the vertex element has no x y z properties")
+    return vertex
+
+
+def _cloud_from_vertex(path: Path, vertex: np.ndarray) -> Cloud:
+    names = vertex.dtype.names
     points = np.stack([vertex[a] for a in "xyz"], axis=1).astype(np.float64)
     colors = normals = None
     if all(c in names for c in ("red", "green", "blue")):
@@ -81,16 +92,15 @@ def _read_ply(path: Path) -> Cloud:
         raise CloudFileError(f"{path}: {error}") from None
 
 
-def write_cloud_ply(path: str | os.PathLike, cloud: Cloud) -> None:
-    """Write ``cloud`` as a binary PLY (points, colours and normals when present), atomically."""
-    from plyfile import PlyData, PlyElement
-
-    fields = [("x", "f8"), ("y", "f8"), ("z", "f8")]
+def _vertex_array(cloud: Cloud, coordinate: str, extra: tuple[tuple[str, str], ...] = ()) -> np.ndarray:
+    """The PLY vertex records of ``cloud``: x y z of dtype ``coordinate``, uchar colours and float32
+    normals when present, then the ``extra`` fields (left for the caller to fill)."""
+    fields = [("x", coordinate), ("y", coordinate), ("z", coordinate)]
     if cloud.colors is not None:
         fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
     if cloud.normals is not None:
         fields += [("nx", "f4"), ("ny", "f4"), ("nz", "f4")]
-    data = np.empty(len(cloud), dtype=fields)
+    data = np.empty(len(cloud), dtype=fields + list(extra))
     for i, a in enumerate("xyz"):
         data[a] = cloud.points[:, i]
     if cloud.colors is not None:
@@ -98,5 +108,45 @@ def write_cloud_ply(path: str | os.PathLike, cloud: Cloud) -> None:
         data["red"], data["green"], data["blue"] = rgb.T
     if cloud.normals is not None:
         data["nx"], data["ny"], data["nz"] = np.asarray(cloud.normals, dtype=np.float32).T
+    return data
+
+
+def _write_vertex_ply(path: str | os.PathLike, data: np.ndarray) -> None:
+    from plyfile import PlyData, PlyElement
+
     with atomic_path(path, suffix=".ply") as tmp:
         PlyData([PlyElement.describe(data, "vertex")], text=False).write(str(tmp))
+
+
+def write_cloud_ply(path: str | os.PathLike, cloud: Cloud) -> None:
+    """Write ``cloud`` as a binary PLY (points, colours and normals when present), atomically."""
+    _write_vertex_ply(path, _vertex_array(cloud, "f8"))
+
+
+def write_labelled_cloud_ply(path: str | os.PathLike, cloud: Cloud, organ: np.ndarray) -> None:
+    """Write ``cloud`` with a per-point int32 ``organ`` property (ids of growsplat.organs), atomically.
+
+    Binary PLY: float32 x y z [m] (the precision of a rig's point cloud, so the points are those of
+    the cloud it labels), uchar colours and float32 normals when present, then ``organ``.
+    """
+    organ = np.asarray(organ)
+    if organ.shape != (len(cloud),) or not np.issubdtype(organ.dtype, np.integer):
+        raise ValueError(
+            f"write_labelled_cloud_ply: organ must be ({len(cloud)},) integers, got {organ.dtype} {organ.shape}"
+        )
+    data = _vertex_array(cloud, "f4", (("organ", "i4"),))
+    data["organ"] = organ
+    _write_vertex_ply(path, data)
+
+
+def read_labelled_cloud_ply(path: str | os.PathLike) -> tuple[Cloud, np.ndarray]:
+    """A labelled cloud: any PLY whose vertex element has x y z and an integer ``organ`` property
+    (colours and normals optional, as in :func:`read_cloud`). Returns the cloud and (N,) int32 organ
+    ids, in the file's order."""
+    path = Path(path)
+    if not path.is_file():
+        raise CloudFileError(f"{path}: no such file (expected a PLY with x y z and an organ property)")
+    vertex = _read_ply_vertex(path)
+    if "organ" not in vertex.dtype.names or not np.issubdtype(vertex["organ"].dtype, np.integer):
+        raise CloudFileError(f"{path}: the vertex element has no integer organ property")
+    return _cloud_from_vertex(path, vertex), vertex["organ"].astype(np.int32)

@@ -7,7 +7,9 @@ Layout (the dataset format of growsplat.data, plus ground truth)::
     OUT/<YYYY-MM-DD>/masks/cam_XX.png                    0/255 plant masks (no pot, no soil)
     OUT/<YYYY-MM-DD>/points.ply                          noisy plant surface samples, rig frame
     OUT/ground_truth/<YYYY-MM-DD>_mesh.ply               the day's mesh in the plant frame P
-    OUT/ground_truth.json                                per-day T_rig_plant, height, leaf area, leaves
+    OUT/ground_truth/<YYYY-MM-DD>_organs.ply             points.ply's points with their organ ids
+    OUT/ground_truth.json                                per-day T_rig_plant, height, leaf area, leaves,
+                                                         stem, internodes and per-leaf traits
 
 Every file is written atomically; the same seed and size give byte-identical files (on one device).
 """
@@ -23,11 +25,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from growsplat.cloud import Cloud
 from growsplat.data import is_date
 from growsplat.io.atomic import write_json
+from growsplat.io.cloud_io import write_labelled_cloud_ply
 from growsplat.io.halcon import write_halcon_rig
 from growsplat.synthetic.cameras import make_rig
-from growsplat.synthetic.mesh import sample_surface, write_mesh_ply, write_points_ply
+from growsplat.organs import UNASSIGNED
+from growsplat.synthetic.mesh import sample_surface_with_faces, write_mesh_ply, write_points_ply
 from growsplat.synthetic.plant import (
     STREAM_POINTS,
     GrowthParams,
@@ -35,6 +40,7 @@ from growsplat.synthetic.plant import (
     capture_dates,
     leaf_area_m2,
     leaf_count,
+    organ_truth,
     placement,
     plant_height_m,
     plant_mesh,
@@ -67,7 +73,11 @@ class SyntheticConfig:
 
 @dataclass(frozen=True, eq=False)
 class GroundTruthDay:
-    """Ground truth of one capture day, as stored in ground_truth.json."""
+    """Ground truth of one capture day, as stored in ground_truth.json.
+
+    The organ-level fields (``stem``, ``leaves``, ``internode_lengths_m`` [m], ``organs_path``; see
+    ``plant.organ_truth`` and growsplat.organs) are None for folders written before they existed.
+    """
 
     date: str
     day_index: int
@@ -77,6 +87,10 @@ class GroundTruthDay:
     leaf_area_m2: float
     leaf_count: int
     mesh_path: Path
+    stem: dict | None = None
+    leaves: list[dict] | None = None
+    internode_lengths_m: np.ndarray | None = None
+    organs_path: Path | None = None
 
 
 def day_point_cloud(
@@ -87,9 +101,18 @@ def day_point_cloud(
     Returns points (N, 3) [m, rig frame] and colours (N, 3) in 0..1, in a shuffled order.
     Outliers are uniform in the plant's bounding box grown by ``outlier_margin_m``.
     """
+    points, colors, _ = day_labelled_point_cloud(mesh_in_rig_frame, config, rng)
+    return points, colors
+
+
+def day_labelled_point_cloud(
+    mesh_in_rig_frame, config: SyntheticConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`day_point_cloud` (the same draws, so the same points) plus each point's (N,) int32
+    organ id: that of the face it was sampled on (``Mesh.face_organ``), UNASSIGNED for outliers."""
     n_outliers = int(round(config.points_per_day * config.outlier_fraction))
     n_surface = config.points_per_day - n_outliers
-    points, colors, _ = sample_surface(mesh_in_rig_frame, n_surface, rng, plant_only=True)
+    points, colors, _, faces = sample_surface_with_faces(mesh_in_rig_frame, n_surface, rng, plant_only=True)
     points = points + rng.normal(0.0, config.point_noise_m, points.shape)
     colors = np.clip(colors + rng.normal(0.0, config.color_noise, colors.shape), 0.0, 1.0)
     lo, hi = points.min(0) - config.outlier_margin_m, points.max(0) + config.outlier_margin_m
@@ -97,7 +120,9 @@ def day_point_cloud(
     order = rng.permutation(config.points_per_day)
     all_points = np.concatenate([points, outliers])[order]
     all_colors = np.concatenate([colors, rng.random((n_outliers, 3))])[order]
-    return all_points, all_colors.astype(np.float32)
+    organ = mesh_in_rig_frame.face_organ()[faces]
+    all_organ = np.concatenate([organ, np.full(n_outliers, UNASSIGNED, dtype=np.int32)])[order]
+    return all_points, all_colors.astype(np.float32), all_organ
 
 
 def _check_output_folder(out_dir: Path, dates: list[str], overwrite: bool) -> None:
@@ -157,10 +182,13 @@ def generate(
         for cam, image, mask in zip(rig.cameras, images, masks):
             write_image(day_dir / "images" / f"{cam.name}.png", image)
             write_mask(day_dir / "masks" / f"{cam.name}.png", mask)
-        points, colors = day_point_cloud(in_rig, config, stream_rng(growth, STREAM_POINTS, day_index))
+        points, colors, organ = day_labelled_point_cloud(in_rig, config, stream_rng(growth, STREAM_POINTS, day_index))
         write_points_ply(day_dir / "points.ply", points, colors)
+        organs_rel = f"ground_truth/{date}_organs.ply"
+        write_labelled_cloud_ply(out_dir / organs_rel, Cloud(points, colors), organ)
         mesh_rel = f"ground_truth/{date}_mesh.ply"
         write_mesh_ply(out_dir / mesh_rel, mesh)
+        truth = organ_truth(growth, day_index)
         records.append(
             {
                 "date": date,
@@ -171,6 +199,8 @@ def generate(
                 "leaf_area_m2": leaf_area_m2(mesh),
                 "leaf_count": leaf_count(growth, day_index),
                 "mesh": mesh_rel,
+                **{key: truth[key] for key in ("total_leaf_area_m2", "stem", "internode_lengths_m", "leaves")},
+                "organs": organs_rel,
             }
         )
     growth_json = {
@@ -196,6 +226,7 @@ def read_ground_truth(plant_folder: str | Path) -> list[GroundTruthDay]:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no ground truth (only folders written by `growsplat synth` have one)")
     data = json.loads(path.read_text())
+    optional = lambda d, key, convert: convert(d[key]) if key in d else None  # noqa: E731
     return [
         GroundTruthDay(
             date=d["date"],
@@ -206,6 +237,10 @@ def read_ground_truth(plant_folder: str | Path) -> list[GroundTruthDay]:
             leaf_area_m2=float(d["leaf_area_m2"]),
             leaf_count=int(d["leaf_count"]),
             mesh_path=path.parent / d["mesh"],
+            stem=optional(d, "stem", dict),
+            leaves=optional(d, "leaves", list),
+            internode_lengths_m=optional(d, "internode_lengths_m", lambda v: np.asarray(v, dtype=np.float64)),
+            organs_path=optional(d, "organs", lambda rel: path.parent / rel),
         )
         for d in data["days"]
     ]

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from growsplat.organs import STEM, UNASSIGNED, leaf_organ_id
+
 PART_STEM, PART_PETIOLE, PART_LEAF, PART_POT, PART_SOIL = range(5)
 PART_NAMES = ("stem", "petiole", "leaf", "pot", "soil")
 PLANT_PARTS = (PART_STEM, PART_PETIOLE, PART_LEAF)
@@ -47,6 +49,17 @@ class Mesh:
     def plant_faces(self) -> np.ndarray:
         """(F,) bool: faces of the plant itself (stem, petioles, leaves), not pot or soil."""
         return np.isin(self.face_part, PLANT_PARTS)
+
+    def face_organ(self) -> np.ndarray:
+        """(F,) int32 organ id of each face (growsplat.organs): STEM for the stem, the leaf's id for
+        its petiole and blade faces, UNASSIGNED for pot and soil."""
+        organ = np.full(len(self.faces), UNASSIGNED, dtype=np.int32)
+        organ[self.face_part == PART_STEM] = STEM
+        leafy = np.isin(self.face_part, (PART_PETIOLE, PART_LEAF))
+        # A lookup table of leaf_organ_id keeps the numbering in growsplat.organs alone.
+        leaf_ids = np.array([leaf_organ_id(k) for k in range(int(self.face_leaf.max(initial=-1)) + 1)])
+        organ[leafy] = leaf_ids[self.face_leaf[leafy]]
+        return organ
 
     def face_areas(self) -> np.ndarray:
         """(F,) triangle areas [m^2]."""
@@ -104,6 +117,15 @@ def sample_surface(
     Uniform point in a triangle: p = (1 - sqrt(r1)) a + sqrt(r1) (1 - r2) b + sqrt(r1) r2 c
     (Osada et al. 2002, "Shape distributions", eq. 1).
     """
+    points, colors, normals, _ = sample_surface_with_faces(mesh, n, rng, plant_only)
+    return points, colors, normals
+
+
+def sample_surface_with_faces(
+    mesh: Mesh, n: int, rng: np.random.Generator, plant_only: bool = True
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`sample_surface` plus the (n,) int64 index into ``mesh.faces`` of each sample's face
+    (the same random draws, so the same points for the same generator state)."""
     keep = mesh.plant_faces if plant_only else np.ones(len(mesh.faces), dtype=bool)
     face_ids = np.flatnonzero(keep)
     areas = mesh.face_areas()[face_ids]
@@ -117,7 +139,7 @@ def sample_surface(
     corners = mesh.faces[picked]
     points = np.einsum("nk,nkd->nd", weights, mesh.vertices[corners])
     colors = np.einsum("nk,nkd->nd", weights, mesh.colors[corners].astype(np.float64)).astype(np.float32)
-    return points, colors, mesh.face_normals()[picked]
+    return points, colors, mesh.face_normals()[picked], picked
 
 
 def _to_uint8(colors: np.ndarray) -> np.ndarray:

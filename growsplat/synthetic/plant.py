@@ -14,6 +14,9 @@ Growth (age t in days since sowing; sigma(x) = 1 / (1 + exp(-x))):
   midrib angle   theta(s) = theta0_k - b_k s (s in 0..1), b_k = bend_k (0.3 + 0.7 L_k / L_max,k)
 so structure persists: leaf k on one day is the same leaf, larger and a little more bent, later.
 
+``organ_truth`` measures the traits of growsplat.organs (stem, internodes, each leaf's area, length,
+width, orientation and insertion) on the same geometry the mesh is built from.
+
 Every random choice comes from ``numpy.random.SeedSequence`` streams of ``GrowthParams.seed``:
 one for the plant's structure, one for the capture schedule and one per day for the placement.
 """
@@ -26,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from growsplat.geometry import make_transform, rot_z, rotvec_to_rotmat
+from growsplat.organs import leaf_organ_id
 from growsplat.synthetic.mesh import (
     PART_LEAF,
     PART_PETIOLE,
@@ -228,6 +232,49 @@ def _tube(axis_points: np.ndarray, radii: np.ndarray, sides: int) -> tuple[np.nd
     return np.concatenate([vertices.reshape(-1, 3), apex[None]]), np.concatenate([faces, cap]).astype(np.int32)
 
 
+@dataclass(frozen=True, eq=False)
+class _LeafGeometry:
+    """One leaf in frame P [m]: the petiole's axis and the blade's vertex grid, meshed by
+    ``_Plant.leaf`` and measured by ``_leaf_truth``.
+
+    node (3,) is the insertion on the stem (the petiole's first axis point), petiole_axis (4, 3)
+    and petiole_radius (4,) the tube's axis points and radii, midrib (ns+1, 3) the blade's w = 0
+    column, blade (ns+1, nw+1, 3) its vertices at the parametric coordinates s (ns+1, 1) in 0..1
+    along the midrib and w (1, nw+1) in -1..1 across it.
+    """
+
+    node: np.ndarray
+    petiole_axis: np.ndarray
+    petiole_radius: np.ndarray
+    midrib: np.ndarray
+    blade: np.ndarray
+    s: np.ndarray
+    w: np.ndarray
+
+
+def _polyline_length(points: np.ndarray) -> float:
+    """Length [m] of the polyline through the (N, 3) points."""
+    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
+
+
+def _leaf_truth(k: int, geometry: _LeafGeometry, petiole: Mesh, blade: Mesh) -> dict:
+    """The traits of one leaf (growsplat.organs definitions; metres, degrees, frame P)."""
+    faces = concatenate([petiole, blade])
+    areas = faces.face_areas()
+    centroid = (faces.vertices[faces.faces].mean(axis=1) * areas[:, None]).sum(0) / areas.sum()
+    dx, dy, dz = centroid - geometry.node
+    row_widths = np.linalg.norm(geometry.blade[:, -1] - geometry.blade[:, 0], axis=1)
+    return {
+        "id": leaf_organ_id(k),
+        "area_m2": float(blade.face_areas().sum()),
+        "length_m": _polyline_length(geometry.petiole_axis) + _polyline_length(geometry.midrib),
+        "max_width_m": float(row_widths.max()),
+        "inclination_deg": float(np.degrees(np.arctan2(dz, np.hypot(dx, dy)))),
+        "azimuth_deg": float(np.degrees(np.arctan2(dy, dx))),
+        "insertion_height_m": float(geometry.node[2]),
+    }
+
+
 class _Plant:
     """The plant of one ``GrowthParams`` at a given age (all lengths [m], angles [rad])."""
 
@@ -258,16 +305,20 @@ class _Plant:
         length = tr.length_max * _sigmoid((age - p.leaf_mid_age_days) / p.leaf_tau_days)
         return np.where(age >= 0.0, length, 0.0)
 
+    def stem_heights(self) -> np.ndarray:
+        """(25,) heights [m] of the stem's axis points (one ring of the tube each), base to top."""
+        return np.linspace(0.0, float(self.height_at(self.t)), 25)
+
     def stem(self) -> Mesh:
-        H = float(self.height_at(self.t))
-        z = np.linspace(0.0, H, 25)
+        z = self.stem_heights()
         radii = self.stem_radius(z)
         vertices, faces = _tube(self.axis(z), radii, sides=12)
-        frac = np.concatenate([np.repeat(z / H, 13), [1.0]])[:, None]
+        frac = np.concatenate([np.repeat(z / z[-1], 13), [1.0]])[:, None]
         colors = (1.0 - frac) * np.array([0.33, 0.36, 0.16]) + frac * np.array([0.30, 0.52, 0.18])
         return _part(vertices, faces, colors, PART_STEM)
 
-    def leaf(self, k: int, length: float) -> list[Mesh]:
+    def leaf_geometry(self, k: int, length: float) -> _LeafGeometry:
+        """Where leaf ``k`` of blade length ``length`` [m] lies: petiole axis and blade grid in frame P."""
         p, tr = self.p, self.traits
         growth = length / tr.length_max[k]
         node_z = float(self.height_at(min(self.t, tr.emerge_age[k] + p.internode_days)))
@@ -282,9 +333,7 @@ class _Plant:
         petiole_len = tr.petiole_fraction[k] * length
         s = np.linspace(0.0, 1.0, 4)
         petiole_axis = node + s[:, None] * petiole_len * petiole_dir
-        radius = (0.0006 + 0.0012 * growth) * (1.0 - 0.4 * s)
-        pv, pf = _tube(petiole_axis, radius, sides=6)
-        petiole = _part(pv, pf, np.tile([0.36, 0.55, 0.20], (len(pv), 1)), PART_PETIOLE, k)
+        petiole_radius = (0.0006 + 0.0012 * growth) * (1.0 - 0.4 * s)
 
         ns, nw = p.leaf_quads
         s = np.linspace(0.0, 1.0, ns + 1)[:, None]
@@ -301,16 +350,18 @@ class _Plant:
         across = np.cos(roll) * side + np.sin(roll) * normal
         normal = np.cross(across, tangent)
         half_width = 0.5 * tr.aspect[k] * length * np.sin(np.pi * s**0.65) ** 0.9
-        base = petiole_axis[-1]
-        vertices = (
-            base
-            + horizontal[..., None] * out
-            + vertical[..., None] * up
-            + (w * half_width)[..., None] * across
-            + (tr.cross[k] * half_width * w**2)[..., None] * normal
-        )
-        blade = _part(vertices, _grid_faces(ns, nw), self.leaf_colors(k, s, w), PART_LEAF, k)
-        return [petiole, blade]
+        midrib = petiole_axis[-1] + horizontal[..., None] * out + vertical[..., None] * up
+        blade = midrib + (w * half_width)[..., None] * across + (tr.cross[k] * half_width * w**2)[..., None] * normal
+        return _LeafGeometry(node, petiole_axis, petiole_radius, midrib[:, 0], blade, s, w)
+
+    def leaf(self, k: int, geometry: _LeafGeometry) -> tuple[Mesh, Mesh]:
+        """Petiole and blade meshes of leaf ``k`` (face_leaf = k)."""
+        pv, pf = _tube(geometry.petiole_axis, geometry.petiole_radius, sides=6)
+        petiole = _part(pv, pf, np.tile([0.36, 0.55, 0.20], (len(pv), 1)), PART_PETIOLE, k)
+        ns, nw = self.p.leaf_quads
+        colors = self.leaf_colors(k, geometry.s, geometry.w)
+        blade = _part(geometry.blade, _grid_faces(ns, nw), colors, PART_LEAF, k)
+        return petiole, blade
 
     def leaf_colors(self, k: int, s: np.ndarray, w: np.ndarray) -> np.ndarray:
         """(ns+1, nw+1, 3) blade colours as a function of the parametric coordinates only."""
@@ -358,10 +409,38 @@ class _Plant:
         soil = _part(soil_vertices, _grid_faces(rings, sectors), soil_colors, PART_SOIL)
         return [pot, soil]
 
-    def mesh(self) -> Mesh:
+    def leaves(self) -> list[tuple[int, _LeafGeometry, Mesh, Mesh]]:
+        """(k, geometry, petiole, blade) of every emerged leaf, in order of emergence."""
         lengths = self.leaf_lengths()
-        leaves = [m for k in np.flatnonzero(lengths > 0.0) for m in self.leaf(int(k), float(lengths[k]))]
+        out = []
+        for k in np.flatnonzero(lengths > 0.0):
+            geometry = self.leaf_geometry(int(k), float(lengths[k]))
+            out.append((int(k), geometry, *self.leaf(int(k), geometry)))
+        return out
+
+    def mesh(self) -> Mesh:
+        leaves = [m for _, _, petiole, blade in self.leaves() for m in (petiole, blade)]
         return concatenate([self.stem(), *leaves, *self.pot()])
+
+    def organ_truth(self) -> dict:
+        """The traits of growsplat.organs for this plant (frame P, metres, degrees); see organ_truth."""
+        stem = self.stem()
+        leaves = self.leaves()
+        z = self.stem_heights()
+        records = [_leaf_truth(k, geometry, petiole, blade) for k, geometry, petiole, blade in leaves]
+        insertion = np.sort([r["insertion_height_m"] for r in records])
+        plant = concatenate([stem] + [m for _, _, petiole, blade in leaves for m in (petiole, blade)])
+        return {
+            "plant_height_m": plant_height_m(plant),
+            "leaf_count": len(records),
+            "total_leaf_area_m2": float(sum(r["area_m2"] for r in records)),
+            "stem": {
+                "length_m": _polyline_length(self.axis(z)),
+                "base_diameter_m": 2.0 * float(self.stem_radius(0.0)),
+            },
+            "internode_lengths_m": np.diff(insertion).tolist(),
+            "leaves": records,
+        }
 
 
 def plant_mesh(params: GrowthParams, day_index: int) -> Mesh:
@@ -369,6 +448,29 @@ def plant_mesh(params: GrowthParams, day_index: int) -> Mesh:
     if day_index < 0:
         raise ValueError(f"plant_mesh: day_index must be >= 0, got {day_index}")
     return _Plant(params, capture_ages_days(params, day_index + 1)[-1]).mesh()
+
+
+def organ_truth(params: GrowthParams, day_index: int) -> dict:
+    """Organ-level ground truth of capture ``day_index`` in frame P (metres, degrees).
+
+    The traits of growsplat.organs, measured on the very geometry the mesh is built from::
+
+        {"plant_height_m", "leaf_count", "total_leaf_area_m2",
+         "stem": {"length_m", "base_diameter_m"}, "internode_lengths_m": [...],
+         "leaves": [{"id", "area_m2", "length_m", "max_width_m", "inclination_deg",
+                     "azimuth_deg", "insertion_height_m"}, ...]}
+
+    For this generator: stem length is the length of the stem's axis polyline from z = 0 to H;
+    leaf area is the blade's mesh area (petiole excluded; the leaves sum to ``leaf_area_m2``);
+    leaf length is the petiole's plus the length of the blade's midrib polyline (the w = 0
+    column of the blade grid); max width is the largest distance between the w = -1 and w = +1
+    vertices of one blade row (constant s); the insertion is the petiole's first axis point;
+    inclination and azimuth are those of the area-weighted centroid of the leaf's faces (petiole
+    and blade) seen from the insertion. Leaves are in id order, emerged leaves only.
+    """
+    if day_index < 0:
+        raise ValueError(f"organ_truth: day_index must be >= 0, got {day_index}")
+    return _Plant(params, capture_ages_days(params, day_index + 1)[-1]).organ_truth()
 
 
 def leaf_count(params: GrowthParams, day_index: int) -> int:
