@@ -1,0 +1,246 @@
+"""Organ segmentation and traits: the graph kernels against scipy's graph algorithms, the level-curve
+measurement against shapes of known length, and the whole step against the generator's truth and
+the real maize plant's hand measurements; `growsplat traits` on good and bad input."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra
+
+from growsplat import organs
+from growsplat.cli import main
+from growsplat.cloud import EmptyCloudError
+from growsplat.io.cloud_io import read_labelled_cloud_ply
+from growsplat.synthetic import GrowthParams, SyntheticConfig, plant_mesh
+from growsplat.synthetic.dataset import day_labelled_point_cloud
+from growsplat.synthetic.plant import organ_truth
+from growsplat.traits import TraitsConfig, measure_plant
+from growsplat.traits.graph import components, geodesic_distance, neighbour_graph
+from growsplat.traits.measure import circle_radius, level_curve_length, projected_area
+
+
+
+def sheet(rng, n):
+    """Points on a wavy sheet (metres) with a separate blob far away: two components."""
+    u = rng.random((n, 2)) * 0.1
+    pts = np.c_[u, 0.01 * np.sin(60 * u[:, 0])]
+    pts[: n // 10] = rng.normal(0.0, 0.002, (n // 10, 3)) + [0.5, 0.5, 0.5]
+    return pts
+
+
+def scipy_graph(graph):
+    src, dst = graph.edges()
+    return csr_matrix((graph.weights.numpy(), (src, dst)), shape=(len(graph), len(graph)))
+
+
+def test_geodesic_distance_matches_dijkstra():
+    rng = np.random.default_rng(0)
+    pts = sheet(rng, 1500)
+    graph = neighbour_graph(pts, 10, 2.0, 0.05)
+    sources = np.array([500, 700])  # on the sheet; the first tenth is the blob
+    g = geodesic_distance(graph, sources)
+    ref = dijkstra(scipy_graph(graph), directed=True, indices=sources).min(axis=0)
+    assert np.isinf(ref).sum() > 0  # the far blob is unreachable
+    np.testing.assert_array_equal(np.isinf(g), np.isinf(ref))
+    np.testing.assert_allclose(g[np.isfinite(g)], ref[np.isfinite(ref)], rtol=1e-12, atol=1e-15)
+
+
+def test_geodesic_distance_starts_from_given_distances():
+    rng = np.random.default_rng(1)
+    pts = sheet(rng, 800)
+    graph = neighbour_graph(pts, 10, 2.0, 0.05)
+    start = np.full(len(pts), np.inf)
+    start[[300, 400]] = [0.0, 0.02]
+    dist = dijkstra(scipy_graph(graph), directed=True, indices=[300, 400])
+    np.testing.assert_allclose(geodesic_distance(graph, start=start), np.minimum(dist[0], dist[1] + 0.02), rtol=1e-12)
+
+
+def test_components_match_scipy_within_groups():
+    rng = np.random.default_rng(2)
+    pts = sheet(rng, 1200)
+    graph = neighbour_graph(pts, 8, 2.0, 0.05)
+    group = (pts[:, 0] > 0.05).astype(np.int32)  # cut the sheet in two along x
+    group[::97] = -1  # some nodes stand alone
+    labels = components(graph, group)
+    src, dst = graph.edges()
+    same = (group[src] == group[dst]) & (group[src] >= 0)
+    n_ref, ref = connected_components(csr_matrix((np.ones(same.sum()), (src[same], dst[same])),
+                                                 shape=(len(pts), len(pts))), directed=False)
+    assert len(np.unique(labels)) == n_ref >= 3
+    # The same partition: a one-to-one map between the two labelings.
+    pairs = np.unique(np.c_[labels, ref], axis=0)
+    assert len(pairs) == n_ref
+
+
+def test_neighbour_graph_is_symmetric_and_respects_local_scale():
+    rng = np.random.default_rng(3)
+    dense = np.c_[rng.random((2000, 2)) * 0.05, np.zeros(2000)]
+    line = np.c_[np.full(40, 0.2), np.zeros(40), np.linspace(0.0, 0.1, 40)]  # 2.6 mm spacing
+    pts = np.r_[dense, line]
+    graph = neighbour_graph(pts, 8, 2.0, 0.05)
+    src, dst = graph.edges()
+    assert set(zip(src.tolist(), dst.tolist())) == set(zip(dst.tolist(), src.tolist()))
+    labels = components(graph)
+    assert len(np.unique(labels[2000:])) == 1  # the sparse line holds together
+    assert labels[2000] != labels[0]  # and is not joined to the sheet 0.15 m away
+
+
+@pytest.mark.parametrize("n", [30, 200])
+def test_level_curve_length_of_an_arc_and_a_fold(n):
+    rng = np.random.default_rng(n)
+    # A 60 deg arc of radius 5 cm (length 5.24 cm), slice thickness 3 mm along z.
+    phi = rng.uniform(0.0, np.pi / 3, n)
+    arc = np.c_[0.05 * np.cos(phi), 0.05 * np.sin(phi), rng.uniform(0.0, 0.003, n)]
+    length, width = level_curve_length(arc, 0.004, np.array([0.0, 0.0, 1.0]))
+    chord = 0.05 * 2 * np.sin(np.pi / 6)
+    assert abs(length / (0.05 * np.pi / 3) - 1) < (0.10 if n == 30 else 0.025)
+    assert abs(width / chord - 1) < (0.08 if n == 30 else 0.03)
+    # A leaf folded along its midrib: two 2 cm halves at 140 deg (each 20 deg up from the straight
+    # width), length 4 cm, straight width 3.76 cm; 1 mm noise across. (A sharp 90 deg crease
+    # loses ~10 %: the chunk at the crease averages across it.)
+    t = rng.uniform(-0.02, 0.02, n)
+    up = np.radians(20.0)
+    fold = np.c_[t * np.cos(up), np.abs(t) * np.sin(up), rng.uniform(0, 0.003, n)]
+    fold += rng.normal(0, 0.001, (n, 3)) * [0, 1, 0]
+    length, width = level_curve_length(fold, 0.004, np.array([0.0, 0.0, 1.0]))
+    assert abs(length / 0.04 - 1) < (0.10 if n == 30 else 0.04)
+    assert abs(width / (0.04 * np.cos(up)) - 1) < (0.10 if n == 30 else 0.04)
+
+
+def test_circle_radius_and_projected_area():
+    rng = np.random.default_rng(5)
+    a = rng.uniform(0.0, np.pi, 300)  # half a circle seen: the centroid is off-centre, the fit is not
+    xy = 0.004 * np.c_[np.cos(a), np.sin(a)] + [0.1, -0.2]
+    assert abs(circle_radius(xy) - 0.004) < 1e-9
+    disc = rng.uniform(-0.05, 0.05, (40000, 2))
+    disc = disc[np.hypot(*disc.T) < 0.05]
+    area = projected_area(np.c_[disc, np.zeros(len(disc))], 0.002)
+    assert abs(area / (np.pi * 0.05**2) - 1) < 0.05
+
+
+def day_cloud(seed: int, day: int, points: int = 20000):
+    mesh = plant_mesh(GrowthParams(seed=seed), day)
+    pts, colors, organ = day_labelled_point_cloud(mesh, SyntheticConfig(points_per_day=points),
+                                                  np.random.default_rng(1000 * seed + day))
+    return pts, colors, organ, organ_truth(GrowthParams(seed=seed), day)
+
+
+def best_iou(pred, truth, organ_id):
+    t = truth == organ_id
+    return max(np.count_nonzero(t & (pred == p)) / np.count_nonzero(t | (pred == p)) for p in np.unique(pred[t]))
+
+
+# (seed, day): seeds the segmentation was not tuned on (tools/eval_traits.py ran seeds 0-19).
+@pytest.mark.parametrize("seed,day", [(21, 5), (22, 11)])
+def test_segmentation_and_traits_against_the_generator(seed, day):
+    pts, _, truth_organ, truth = day_cloud(seed, day)
+    result = measure_plant(pts, TraitsConfig())
+    traits = result.traits
+    # Measured on seeds 0-19 (BENCHMARKS.md): leaf count exact on 85-88 % of days, never too many.
+    assert truth["leaf_count"] - 1 <= traits.leaf_count <= truth["leaf_count"]
+    assert abs(traits.plant_height_m / truth["plant_height_m"] - 1) < 0.03
+    assert best_iou(result.organ, truth_organ, organs.STEM) > 0.7
+    # The large leaves, each matched to the predicted leaf holding most of its points: area within
+    # 5 % at the median and 12 % each (measured on seeds 0-19: median 2 %), length 10 %, width
+    # 15 %, inclination 10 deg, azimuth 5 deg, insertion height 1 cm.
+    big = [t for t in truth["leaves"] if t["area_m2"] > 0.1 * truth["total_leaf_area_m2"]]
+    area_errors = []
+    for t in big:
+        on_leaf = truth_organ == t["id"]
+        ids, counts = np.unique(result.organ[on_leaf], return_counts=True)
+        got_id = int(ids[np.argmax(counts)])
+        got = next(leaf for leaf in traits.leaves if leaf.id == got_id)
+        iou = np.count_nonzero(on_leaf & (result.organ == got_id)) / np.count_nonzero(on_leaf | (result.organ == got_id))
+        assert iou > 0.85
+        area_errors.append(abs(got.area_m2 / t["area_m2"] - 1))
+        assert abs(got.length_m / t["length_m"] - 1) < 0.10
+        assert abs(got.max_width_m / t["max_width_m"] - 1) < 0.15
+        assert abs(got.inclination_deg - t["inclination_deg"]) < 10
+        assert abs((got.azimuth_deg - t["azimuth_deg"] + 180) % 360 - 180) < 5
+        assert abs(got.insertion_height_m - t["insertion_height_m"]) < 0.01
+    assert len(big) >= 2 and np.median(area_errors) < 0.05 and max(area_errors) < 0.12
+    # Every input point gets an organ; the 1 % outliers are mostly left unassigned.
+    assert len(result.organ) == len(pts)
+    outliers = truth_organ == organs.UNASSIGNED
+    assert np.mean(result.organ[outliers] == organs.UNASSIGNED) > 0.8
+
+
+def test_traits_are_invariant_to_the_point_order():
+    pts, _, _, _ = day_cloud(23, 6, 8000)
+    order = np.random.default_rng(0).permutation(len(pts))
+    a = measure_plant(pts).traits.to_json()
+    b = measure_plant(pts[order]).traits.to_json()
+    assert a["leaf_count"] == b["leaf_count"]
+    assert abs(a["total_leaf_area_m2"] / b["total_leaf_area_m2"] - 1) < 0.02
+
+
+def test_real_maize_against_the_hand_measurements(shared_data):
+    from growsplat.commands.traits import plant_frame_of
+    from growsplat.cloud import Cloud
+    from growsplat.geometry import invert_transform, transform_points
+
+    data = np.loadtxt(shared_data / "corn_plant01" / "2023-02-28_organs.xyzl")
+    T = plant_frame_of(Cloud(data[:, :3]), (0.0, 0.0, 1.0))
+    traits = measure_plant(transform_points(invert_transform(T), data[:, :3])).traits
+    hand_cm2 = {1: 54.85, 2: 123.25, 3: 146.2, 4: 83.77, 5: 16.43}  # means of the three repeats
+    total = sum(hand_cm2.values())
+    # Measured: 414 cm^2 (-2.5 %); the issue's target is 15 %. Leaf 5 (16 cm^2, rolled in the whorl
+    # against leaf 4's base) is not separated: 4 of 5 leaves (target: exact, not met).
+    assert abs(1e4 * traits.total_leaf_area_m2 / total - 1) < 0.15
+    assert traits.leaf_count in (4, 5)
+    areas = sorted(1e4 * leaf.area_m2 for leaf in traits.leaves)[-3:]
+    for got, hand in zip(areas, sorted(hand_cm2.values())[-3:]):
+        assert abs(got / hand - 1) < 0.2
+
+
+def test_traits_cli_writes_json_and_labels_in_input_order(tmp_path, capsys):
+    pts, colors, truth_organ, truth = day_cloud(24, 8, 8000)
+    path = tmp_path / "plant.xyz"
+    np.savetxt(path, np.c_[pts, np.round(colors * 255)])
+    assert main(["traits", str(path), "--device", "cpu", "--json", str(tmp_path / "t.json"),
+                 "--labels", str(tmp_path / "organs.ply")]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out == json.loads((tmp_path / "t.json").read_text())
+    for key in ("plant_height_m", "leaf_count", "total_leaf_area_m2", "convex_hull_volume_m3", "projected_area_m2",
+                "stem", "internode_lengths_m", "leaves", "plant_frame"):
+        assert key in out
+    assert out["leaf_count"] in (truth["leaf_count"] - 1, truth["leaf_count"])
+    cloud, organ = read_labelled_cloud_ply(tmp_path / "organs.ply")
+    np.testing.assert_allclose(cloud.points, pts, atol=1e-6)
+    assert set(np.unique(organ)) <= {organs.UNASSIGNED, organs.STEM, *range(1, out["leaf_count"] + 1)}
+    assert best_iou(organ, truth_organ, organs.STEM) > 0.6
+    # The same cloud in millimetres: refused without --unit, the same traits (in metres) with it.
+    mm = tmp_path / "plant_mm.xyz"
+    np.savetxt(mm, pts * 1000)
+    assert main(["traits", str(mm), "--device", "cpu"]) == 1
+    assert "--unit mm" in capsys.readouterr().err
+    assert main(["traits", str(mm), "--unit", "mm", "--device", "cpu"]) == 0
+    out_mm = json.loads(capsys.readouterr().out)
+    assert out_mm["leaf_count"] == out["leaf_count"]
+    assert abs(out_mm["total_leaf_area_m2"] / out["total_leaf_area_m2"] - 1) < 0.02
+
+
+@pytest.mark.parametrize("what", ["empty", "nan", "few", "leaf", "blob"])
+def test_traits_cli_bad_input_is_a_clear_error(tmp_path, capsys, what):
+    pts, _, truth_organ, _ = day_cloud(24, 8, 8000)
+    rng = np.random.default_rng(0)
+    content = {
+        "empty": np.zeros((0, 3)),
+        "nan": np.full((100, 3), np.nan),
+        "few": pts[:10],
+        "leaf": pts[truth_organ == 2],  # a leaf alone: no stem rises from its lowest points
+        "blob": 0.05 * rng.normal(size=(4000, 3)),
+    }[what]
+    path = tmp_path / f"{what}.xyz"
+    np.savetxt(path, content)
+    labels = tmp_path / "labels.ply"
+    code = main(["traits", str(path), "--device", "cpu", "--labels", str(labels)])
+    err = capsys.readouterr().err
+    assert code == (2 if what in ("leaf", "blob") else 1)
+    assert str(path) in err and "Traceback" not in err
+    assert not labels.exists()  # nothing half-written
+    if what not in ("leaf", "blob"):
+        with pytest.raises(EmptyCloudError):
+            measure_plant(content)
