@@ -6,8 +6,11 @@ A batch is a manifest (plant folders or globs plus shared settings) run into one
 - one task per (plant, day): reconstruction and cloud (pipeline.reconstruct_day), days being
   independent of each other; resource ``GPU=1`` where the workers have GPUs;
 - one task per plant once its days are done: ``pipeline.run``, which finds every reconstruction
-  finished in its stages.json and does the registration chain, the world frame and the renders;
-- a summary of all plants (``OUT/batch_summary.json`` and a table), made by the client.
+  finished in its stages.json and does the registration chain, the world frame, the renders and
+  the traits;
+- a summary of all plants (``OUT/batch_summary.json`` and a table) and one trait table of all
+  plants (``OUT/batch_traits.csv``: a row per plant and day, the plant's traits.csv columns after
+  ``plant``), made by the client.
 
 Tasks are idempotent because every stage writes atomically and records a content key: a rerun, a
 task rescheduled after its worker died, or (in a network partition) a task that Dask believes lost
@@ -40,6 +43,7 @@ from growsplat.stages import fingerprint
 
 MANIFEST_SUFFIXES = (".toml", ".yaml", ".yml")
 SUMMARY = "batch_summary.json"
+TRAITS = "batch_traits.csv"
 GLOB_CHARS = frozenset("*?[")
 
 
@@ -295,7 +299,7 @@ def reconstruct_task(plant: Plant, k: int, out: Path, config: RunConfig, device:
 
 def plant_task(folder: Path, out: Path, config: RunConfig, device: str | None, *days: dict) -> dict:
     """The whole pipeline on one plant whose days are reconstructed: registration chain, world frame,
-    renders and the plant's summary files. ``days`` (the day tasks' results) only order it after them."""
+    renders, traits and the plant's summary files. ``days`` (the day tasks' results) only order it after them."""
     from growsplat.pipeline import run
 
     start = time.perf_counter()
@@ -375,7 +379,24 @@ def run_batch(manifest: Manifest, out: Path, client, config: RunConfig | None = 
         elapsed = time.perf_counter() - start
         summary = summarize(list(status.values()), elapsed, len(client.scheduler_info(n_workers=-1)["workers"]))
         write_json(out / SUMMARY, summary)
+        write_batch_traits(out, [p.name for p in manifest.plants])
         return summary
+
+
+def write_batch_traits(out: Path, plants: list[str]) -> None:
+    """OUT/batch_traits.csv: every plant's traits.csv rows (values as written) after a ``plant``
+    column, plants in manifest order; plants without traits add no rows."""
+    import csv
+
+    from growsplat.traits.series import plant_csv_columns, write_csv
+
+    rows = []
+    for name in plants:
+        table = Path(out) / name / "traits.csv"
+        if table.is_file():
+            with open(table, newline="") as f:
+                rows += [{"plant": name, **row} for row in csv.DictReader(f)]
+    write_csv(Path(out) / TRAITS, rows, ["plant", *plant_csv_columns()])
 
 
 def _record(plant: PlantStatus, date: str | None, future) -> str:
@@ -400,14 +421,17 @@ def summarize(plants: list[PlantStatus], elapsed_s: float, workers: int) -> dict
     rows = []
     for p in plants:
         row = {"plant": p.name, "days": p.days, "status": p.state, "error": p.error or None, "ok": None,
-               "failed": None, "psnr_heldout_mean_db": None, "plant_height_last_m": None}  # fmt: skip
+               "failed": None, "psnr_heldout_mean_db": None, "plant_height_last_m": None,
+               "leaf_count_last": None}  # fmt: skip
         if p.records is not None:
             psnr = [r["psnr_heldout_db"] for r in p.records if r["psnr_heldout_db"] is not None]
             heights = [r["plant_height_m"] for r in p.records if r["plant_height_m"] is not None]
+            leaves = [r["leaf_count"] for r in p.records if r["leaf_count"] is not None]
             row.update(ok=sum(r["status"] == "ok" for r in p.records),
                        failed=[r["date"] for r in p.records if r["status"] != "ok"],
                        psnr_heldout_mean_db=sum(psnr) / len(psnr) if psnr else None,
-                       plant_height_last_m=heights[-1] if heights else None)  # fmt: skip
+                       plant_height_last_m=heights[-1] if heights else None,
+                       leaf_count_last=leaves[-1] if leaves else None)  # fmt: skip
         rows.append(row)
     plant_days = sum(p.days for p in plants if p.state == "done")
     return {"plants": rows, "workers": workers, "elapsed_s": elapsed_s,
@@ -417,12 +441,12 @@ def summarize(plants: list[PlantStatus], elapsed_s: float, workers: int) -> dict
 def format_summary(summary: dict) -> str:
     """The final table of all plants."""
     fmt = lambda v, spec: "-" if v is None else format(v, spec)  # noqa: E731
-    lines = [f"{'plant':<20} {'days':>4} {'ok':>3}  {'PSNR dB':>7} {'height cm':>9}  status"]
+    lines = [f"{'plant':<20} {'days':>4} {'ok':>3}  {'PSNR dB':>7} {'height cm':>9} {'leaves':>6}  status"]
     for r in summary["plants"]:
         height = None if r["plant_height_last_m"] is None else 100 * r["plant_height_last_m"]
         state = r["error"] if r["error"] else (f"failed: {', '.join(r['failed'])}" if r["failed"] else r["status"])
         lines.append(f"{r['plant']:<20} {r['days']:>4} {fmt(r['ok'], '3d')}  {fmt(r['psnr_heldout_mean_db'], '7.2f')} "
-                     f"{fmt(height, '9.1f')}  {state}")  # fmt: skip
+                     f"{fmt(height, '9.1f')} {fmt(r['leaf_count_last'], '6d')}  {state}")  # fmt: skip
     lines.append(f"{summary['workers']} workers, {summary['elapsed_s']:.0f} s, "
                  f"{fmt(summary['plant_days_per_hour'], '.1f')} plant-days per hour")  # fmt: skip
     return "\n".join(lines)

@@ -14,8 +14,15 @@ For every capture day k of a plant (rig calibration + images I_k, masks M_k, opt
 4. **World frame.** The first day defines W: origin at the stem base, +z along the growth
    direction (T_W_0). Later days compose T_W_k = T_W_prev T_prev_k.
 5. **Rendering.** S_k moved into W is rendered along one orbit at rig height, the same every day.
+6. **Organs and traits.** C_k moved into W (W is the plant frame: origin at the stem base, z up the
+   stem) is segmented into the stem and each leaf and measured (growsplat.traits: height, leaf
+   count and areas, stem, internodes, per-leaf length, width, inclination, azimuth, insertion).
+   Each leaf takes the id of the leaf it overlaps on the last day with traits, or the next unused
+   id when it is new (growsplat.traits.track), so a leaf keeps its id as it grows. A day whose
+   cloud shows no plant records why; the next day tracks against the last good one.
 
-Then the 4D sequence: all days in W in one growth video, per-day transforms, a summary and a plot.
+Then the 4D sequence: all days in W in one growth video, per-day transforms, a summary and a plot,
+and the trait series of every leaf and of the plant (tables and a plot, growsplat.traits.series).
 Every stage writes atomically and records a content key (growsplat.stages): a rerun skips finished
 work, and a changed setting redoes only the stages it reaches.
 """
@@ -32,6 +39,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from growsplat import organs
 from growsplat.cloud import EmptyCloudError
 from growsplat.data import Plant, crop_to_mask, day_views, load_plant
 from growsplat.geometry import transform_points
@@ -41,6 +49,7 @@ from growsplat.recon.config import ReconConfig
 from growsplat.register.filter import SplatFilter
 from growsplat.register.pair import PairConfig
 from growsplat.stages import fingerprint, is_done, mark_done, stage_info
+from growsplat.traits import PlantOrgans, TraitsConfig
 from growsplat.warp_runtime import default_device, warp_device
 
 
@@ -63,6 +72,7 @@ class RunConfig:
     filter: SplatFilter = field(default_factory=SplatFilter)
     register: PairConfig = field(default_factory=PairConfig)
     orbit: OrbitConfig = field(default_factory=OrbitConfig)
+    traits: TraitsConfig = field(default_factory=TraitsConfig)
     image_scale: float = 1.0  # images are resized by this factor for training and evaluation
     crop_margin: float | None = 0.1  # views are cut to the mask box grown by this fraction; None: whole images
     holdout_every: int = 8  # cameras 0, 8, ... (rig order) are held out for evaluation; 0: none
@@ -86,7 +96,12 @@ class DayRecord:
     registration_fitness: float | None = None
     registration_rmse_m: float | None = None
     registration_confidence: float | None = None
+    # The 99.5 % quantile of the world cloud's z [m]: no segmentation needed, robust to floaters.
+    # traits.json's plant_height_m (the highest point of the segmented plant) is the organ-level one.
     plant_height_m: float | None = None
+    leaf_count: int | None = None  # from traits.json: set only for days with traits
+    total_leaf_area_m2: float | None = None
+    traits_error: str | None = None  # why a registered day has no traits (its cloud shows no plant)
     T_prev_k: list | None = None
     T_W_k: list | None = None
 
@@ -261,6 +276,71 @@ def render_day(plant: Plant, k: int, out: Path, keys: dict, T_W_k: np.ndarray, o
     keys[f"world:{plant.days[k].date}"] = world_key
 
 
+def traits_day(plant: Plant, k: int, out: Path, keys: dict, T_W_k: np.ndarray, previous: int | None,
+               config: RunConfig, device, log=None) -> dict:  # fmt: skip
+    """Stage 6 for day k: organs and traits of C_k in W, leaf ids tracked from day ``previous``
+    (the last day with traits; None: the ids start at 1).
+
+    Writes traits.json (the traits [m, m^2, m^3, deg] with tracked leaf ids, leaves in id order,
+    ``next_leaf_id`` for the days after, ``frame`` "W") and organs.ply (the cloud in W, colours
+    kept, with each point's tracked organ id). Returns the stage's info: ``ok``, and ``reason``
+    when the cloud shows no plant; nothing is written then and an earlier run's outputs go.
+    """
+    from growsplat.io.cloud_io import read_cloud, read_labelled_cloud_ply, write_labelled_cloud_ply
+    from growsplat.traits import NotAPlantError, for_splats, measure_plant, pixel_footprint_m
+
+    date = plant.days[k].date
+    folder = Path(out) / date
+    before = None if previous is None else Path(out) / plant.days[previous].date
+    # C_k is a splat cloud: its centres stop about a pixel's footprint short of every edge.
+    measuring = for_splats(config.traits, pixel_footprint_m(plant.rig, rig_aim_point(plant)))
+    key = fingerprint("traits", keys[f"world:{date}"], None if before is None else keys[f"traits:{before.name}"],
+                      measuring)  # fmt: skip
+    if not is_done(folder, "traits", key):
+        cloud = read_cloud(folder / "cloud.ply").transformed(T_W_k)
+        try:
+            found = measure_plant(cloud.points, measuring, warp_device(device))
+        except (EmptyCloudError, NotAPlantError) as e:
+            for name in ("traits.json", "organs.ply"):  # an earlier run's, of other inputs, would pass for this day's
+                (folder / name).unlink(missing_ok=True)
+            mark_done(folder, "traits", key, [], {"ok": False, "reason": str(e)})
+        else:
+            traits, organ = tracked_leaves(found, cloud.points, before, warp_device(device))
+            write_labelled_cloud_ply(folder / "organs.ply", cloud, organ)
+            write_json(folder / "traits.json", traits)
+            mark_done(folder, "traits", key, ["traits.json", "organs.ply"],
+                      {"ok": True, "tracked_from": None if before is None else before.name})  # fmt: skip
+    info = stage_info(folder, "traits")
+    if info["ok"]:
+        keys[f"traits:{date}"] = key
+        if log:
+            log.log_organs(k, *read_labelled_cloud_ply(folder / "organs.ply"))
+            log.log_traits(k, json.loads((folder / "traits.json").read_text()))
+    return info
+
+
+def tracked_leaves(found: PlantOrgans, points_W: np.ndarray, before: Path | None,
+                   device: str) -> tuple[dict, np.ndarray]:  # fmt: skip
+    """(traits.json content, (N,) organ ids) of a measured day with its leaves renumbered by the
+    leaves they continue in ``before`` (the folder of the last day with traits: its organs.ply and
+    next_leaf_id), new leaves numbered on from there."""
+    from growsplat.io.cloud_io import read_labelled_cloud_ply
+    from growsplat.traits.track import relabel, track_leaves, tracking_radius
+
+    if before is None:
+        older, older_organ, next_id = np.zeros((0, 3)), np.zeros(0, dtype=np.int32), organs.FIRST_LEAF
+    else:
+        cloud, older_organ = read_labelled_cloud_ply(before / "organs.ply")
+        older, next_id = cloud.points, json.loads((before / "traits.json").read_text())["next_leaf_id"]
+    ids = track_leaves(older, older_organ, points_W, found.organ, tracking_radius(points_W), next_id, device=device)
+    traits = found.traits.to_json()
+    traits["leaves"] = sorted(({**leaf, "id": ids[leaf["id"]]} for leaf in traits["leaves"]),
+                              key=lambda leaf: leaf["id"])  # fmt: skip
+    # A leaf lost from view keeps its id unused: the numbering only moves on.
+    traits |= {"next_leaf_id": max([next_id, *(i + 1 for i in ids.values())]), "frame": "W"}
+    return traits, relabel(found.organ, ids)
+
+
 # ------------------------------------------------------------------------------ whole sequence
 def _extent_m(cloud) -> float:
     return float(np.ptp(cloud.points, axis=0).max())
@@ -288,9 +368,8 @@ def plant_orbit(plant: Plant, T_W_0: np.ndarray, config: OrbitConfig) -> list:
     return orbit_cameras(centre, radius, height, config.frames, config.width_px, config.height_px, config.hfov_deg)
 
 
-def _fill_day_record(record: DayRecord, folder: Path, registration: dict | None, T_W_k: np.ndarray | None) -> None:
-    import json
-
+def _fill_day_record(record: DayRecord, folder: Path, registration: dict | None, T_W_k: np.ndarray | None,
+                     traits: dict | None) -> None:  # fmt: skip
     metrics = json.loads((folder / "metrics.json").read_text())
     heldout = metrics.get("heldout", {})
     record.psnr_heldout_db = heldout.get("psnr_masked")
@@ -310,11 +389,18 @@ def _fill_day_record(record: DayRecord, folder: Path, registration: dict | None,
         z = transform_points(T_W_k, read_cloud(folder / "cloud.ply").points)[:, 2]
         record.plant_height_m = float(np.percentile(z, 99.5))
         record.T_W_k = T_W_k.tolist()
+    if traits is not None and traits["ok"]:
+        measured = json.loads((folder / "traits.json").read_text())
+        record.leaf_count, record.total_leaf_area_m2 = measured["leaf_count"], measured["total_leaf_area_m2"]
+    elif traits is not None:
+        record.traits_error = traits["reason"]
 
 
 def write_sequence(out: Path, records: list[DayRecord]) -> None:
-    """transforms.json (per-day T_prev_k, T_W_k), summary.json and metrics.png of the sequence."""
+    """transforms.json (per-day T_prev_k, T_W_k), summary.json and metrics.png of the sequence;
+    traits.csv, leaves.csv and traits.png once a day has traits."""
     from growsplat.render import plot_metrics
+    from growsplat.traits.series import write_traits_tables
 
     rows = [asdict(r) for r in records]
     write_json(out / "transforms.json", {
@@ -326,6 +412,12 @@ def write_sequence(out: Path, records: list[DayRecord]) -> None:
     })  # fmt: skip
     write_json(out / "summary.json", {"days": rows, "failed": [r["date"] for r in rows if r["status"] != "ok"]})
     plot_metrics([r for r in rows if r["status"] not in UNRECONSTRUCTED], out / "metrics.png")
+    # This run's days with traits, not every traits.json on disk: a day that lost its registration
+    # since an earlier run keeps that run's file.
+    measured = [(r.date, json.loads((out / r.date / "traits.json").read_text()))
+                for r in records if r.leaf_count is not None]  # fmt: skip
+    if measured:
+        write_traits_tables(out, measured)
 
 
 def growth(plant: Plant, out: Path, keys: dict, records: list[DayRecord], orbit: list, config: RunConfig,
@@ -347,7 +439,9 @@ def run(plant_dir: Path, out: Path, config: RunConfig = RunConfig(), device=None
     """The whole method on one plant folder; returns the per-day records (also in summary.json).
 
     A day whose reconstruction diverges or whose registration fails its checks is reported and the
-    chain continues from the last good day. Rerunning resumes: finished stages are skipped.
+    chain continues from the last good day; a registered day without traits (no plant found in its
+    cloud) keeps status ok with ``traits_error`` set, and leaf ids carry on from the last day with
+    traits. Rerunning resumes: finished stages are skipped.
     """
     from tqdm.auto import tqdm
 
@@ -362,7 +456,7 @@ def run(plant_dir: Path, out: Path, config: RunConfig = RunConfig(), device=None
         for _, why in day.skipped:
             tqdm.write(f"warning: {day.date}: view left out: {why}", file=sys.stderr)
     keys: dict[str, str] = {}
-    reference, T_W, orbit = None, {}, None
+    reference, T_W, orbit, traits_reference = None, {}, None, None
     with output_in_use(out), open_logger(sink, recording_name=plant.folder.name) as log:
         for k, day in enumerate(tqdm(plant.days, desc="days", unit="day", disable=not progress)):
             record, folder = records[k], out / day.date
@@ -373,19 +467,21 @@ def run(plant_dir: Path, out: Path, config: RunConfig = RunConfig(), device=None
                 record.message = f"{day.date}: {e}"
                 write_sequence(out, records)
                 continue
-            registration = register_day(plant, k, reference, out, keys, config, device, log)
+            registration, traits = register_day(plant, k, reference, out, keys, config, device, log), None
             if registration["ok"]:
                 T_W[k] = np.asarray(registration["T_W_0"]) if reference is None else \
                     T_W[reference] @ np.asarray(registration["T_prev_k"])  # fmt: skip
                 orbit = orbit or plant_orbit(plant, T_W[k], config.orbit)
                 render_day(plant, k, out, keys, T_W[k], orbit, config, device, log)
+                traits = traits_day(plant, k, out, keys, T_W[k], traits_reference, config, device, log)
+                traits_reference = k if traits["ok"] else traits_reference
                 reference = k
                 record.status = "ok"
             else:
                 target = "the world frame" if reference is None else plant.days[reference].date
                 record.status = "registration_failed"
                 record.message = f"{day.date}: registration to {target} failed: {registration['reason']}"
-            _fill_day_record(record, folder, registration, T_W.get(k))
+            _fill_day_record(record, folder, registration, T_W.get(k), traits)
             write_sequence(out, records)
         if orbit is not None:
             growth(plant, out, keys, records, orbit, config, device)

@@ -1,4 +1,5 @@
-"""Rerun logging of a run: rig cameras, initial points, training curves, splats, registration, growth.
+"""Rerun logging of a run: rig cameras, initial points, training curves, splats, registration, growth,
+organs and traits.
 
 One recording per run, opened from a sink string (``save:FILE.rrd``, ``spawn``, ``connect[:URL]``,
 ``serve``) by :func:`open_logger`; without a sink the logger is disabled, imports nothing and every
@@ -12,7 +13,11 @@ Entity tree and frames (``day`` is a sequence timeline, one step per capture day
 - ``train/<metric>`` (``loss``, ``psnr``, ...) and ``train/render`` on the ``iteration`` timeline,
   counted across days so that the curves of successive days follow one another;
 - ``register/source`` (aligned by the estimate), ``register/target``, ``register/correspondences``;
-- ``world/plant``: the day's plant in the world frame W, so scrubbing ``day`` shows the growth.
+- ``world/plant``: the day's plant in the world frame W, so scrubbing ``day`` shows the growth;
+- ``world/organs``: the day's cloud in W by organ (class id = organ id: the stem, each tracked leaf
+  in its own colour, unassigned points grey), with its AnnotationContext;
+- ``traits/height_cm``, ``traits/leaf_count``, ``traits/total_leaf_area_cm2`` and
+  ``traits/leaf_area_cm2/<leaf id>`` on the ``day`` timeline.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
+from growsplat import organs
 from growsplat.cloud import Cloud
 from growsplat.geometry import invert_transform, wxyz_to_xyzw
 from growsplat.splats import Splats, sh_dc_to_rgb
@@ -36,6 +42,10 @@ TARGET_RGB = (40, 120, 255)
 MATCH_RGB = (220, 220, 220)
 PLANT_CLASS_ID = 1
 WEB_PORT = 9090
+STEM_RGB = (140, 90, 40)
+UNASSIGNED_RGB = (150, 150, 150)
+# Class ids are u16: unassigned points (organ id -1) take the largest.
+UNASSIGNED_CLASS_ID = 65535
 
 TrainingLog = Callable[[int, dict, "np.ndarray | None"], None]
 
@@ -66,8 +76,37 @@ def blueprint():
         rrb.TimeSeriesView(name="loss", origin="/train/loss"),
         rrb.TimeSeriesView(name="PSNR [dB]", origin="/train/psnr"),
         rrb.Spatial2DView(name="render", origin="/train/render"),
+        name="training",
     )
-    return rrb.Blueprint(rrb.Horizontal(scenes, training, column_shares=[3, 1]), collapse_panels=True)
+    traits = rrb.Vertical(
+        rrb.TimeSeriesView(name="height [cm], leaf count, leaf area [cm²]", origin="/traits",
+                           contents=["/traits/height_cm", "/traits/leaf_count", "/traits/total_leaf_area_cm2"]),
+        rrb.TimeSeriesView(name="area of each leaf [cm²]", origin="/traits/leaf_area_cm2"),
+        name="traits",
+    )  # fmt: skip
+    side = rrb.Tabs(training, traits, active_tab=0)
+    return rrb.Blueprint(rrb.Horizontal(scenes, side, column_shares=[3, 1]), collapse_panels=True)
+
+
+def leaf_rgb(leaf_id: int) -> tuple[int, int, int]:
+    """A leaf's colour, fixed by its id (so a tracked leaf keeps it): hues a golden angle apart."""
+    import colorsys
+
+    r, g, b = colorsys.hsv_to_rgb((0.13 + 0.381966 * leaf_id) % 1.0, 0.75, 0.9)
+    return round(255 * r), round(255 * g), round(255 * b)
+
+
+def organ_annotations(organ_ids) -> list[tuple[int, str, tuple[int, int, int]]]:
+    """(class id, label, colour) of every organ id: stem, ``leaf <id>``, unassigned (module doc)."""
+    out = []
+    for i in sorted({int(i) for i in organ_ids}):
+        if i == organs.UNASSIGNED:
+            out.append((UNASSIGNED_CLASS_ID, "unassigned", UNASSIGNED_RGB))
+        elif i == organs.STEM:
+            out.append((organs.STEM, "stem", STEM_RGB))
+        else:
+            out.append((i, f"leaf {i}", leaf_rgb(i)))
+    return out
 
 
 def _rgba_u8(rgb: np.ndarray, alpha: np.ndarray | None = None) -> np.ndarray:
@@ -241,6 +280,30 @@ class Logger:
         """``world/plant``: the day's splats or cloud already moved into W, on the ``day`` timeline."""
         self._at_day(day)
         self._rec.log("world/plant", _plant_archetype(plant_in_W, max_ellipsoids))
+
+    @_when_enabled
+    def log_organs(self, day: int, cloud_in_W: Cloud, organ: np.ndarray) -> None:
+        """``world/organs``: the day's cloud in W coloured by its (N,) organ ids (module doc)."""
+        import rerun as rr
+
+        organ = np.asarray(organ)
+        self._at_day(day)
+        class_ids = np.where(organ == organs.UNASSIGNED, UNASSIGNED_CLASS_ID, organ).astype(np.uint16)
+        # The context is logged with every day's points (not once, static): the ids grow as leaves emerge.
+        self._rec.log("world/organs", rr.AnnotationContext(organ_annotations(np.unique(organ))),
+                      rr.Points3D(cloud_in_W.points, class_ids=class_ids))
+
+    @_when_enabled
+    def log_traits(self, day: int, traits: dict) -> None:
+        """``traits/*`` scalars of a day's traits.json (metres in the file, cm and cm² here)."""
+        import rerun as rr
+
+        self._at_day(day)
+        self._rec.log("traits/height_cm", rr.Scalars(100.0 * traits["plant_height_m"]))
+        self._rec.log("traits/leaf_count", rr.Scalars(float(traits["leaf_count"])))
+        self._rec.log("traits/total_leaf_area_cm2", rr.Scalars(1e4 * traits["total_leaf_area_m2"]))
+        for leaf in traits["leaves"]:
+            self._rec.log(f"traits/leaf_area_cm2/{leaf['id']}", rr.Scalars(1e4 * leaf["area_m2"]))
 
 
 def _start_save(rec, target: str, bp) -> tuple[str, contextlib.ExitStack]:

@@ -3,6 +3,7 @@ and the GPU-to-worker assignment (with fake GPU lists, on CPU)."""
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import shutil
@@ -33,7 +34,7 @@ width_px = 32
 height_px = 24
 """
 SEEDS = (3, 4, 6)  # each registers (seed 5's pair comes out 4 deg off at 60 steps and is refused)
-DAY_FILES = ("splats.ply", "cloud.ply", "splats_world.ply")
+DAY_FILES = ("splats.ply", "cloud.ply", "splats_world.ply", "organs.ply", "traits.json")
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +79,7 @@ def _without_timing(registration: dict) -> dict:
 
 def assert_same_outputs(out: Path, reference: Path) -> None:
     """The batch's plant folder holds what sequential `growsplat run` wrote (timings aside)."""
-    for name in ("transforms.json", "summary.json"):
+    for name in ("transforms.json", "summary.json", "traits.csv", "leaves.csv"):
         assert (out / name).read_bytes() == (reference / name).read_bytes(), (out, name)
     days = sorted(p.name for p in reference.iterdir() if p.is_dir())
     assert sorted(p.name for p in out.iterdir() if p.is_dir()) == days
@@ -130,6 +131,18 @@ def test_batch_on_a_local_cluster_matches_sequential_runs_and_a_rerun_skips_ever
     for row in summary["plants"]:
         recorded = json.loads((out / row["plant"] / "summary.json").read_text())["days"]
         assert row["psnr_heldout_mean_db"] == pytest.approx(sum(d["psnr_heldout_db"] for d in recorded) / 2)
+        assert row["leaf_count_last"] == recorded[-1]["leaf_count"] >= 1
+    # one trait table of all plants: each plant's traits.csv rows, as written, after its name
+    with open(out / "batch_traits.csv", newline="") as f:
+        table = list(csv.reader(f))
+    header, rows = table[0], table[1:]
+    expected = []
+    for name in ("P0", "P1", "P2"):
+        with open(out / name / "traits.csv", newline="") as f:
+            plant_table = list(csv.reader(f))
+        assert header == ["plant", *plant_table[0]]
+        expected += [[name, *row] for row in plant_table[1:]]
+    assert rows == expected and len(rows) == 6
 
     # a rerun (here on an already running cluster, through its address) finds every stage finished
     stamps = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.suffix in (".ply", ".mp4")}

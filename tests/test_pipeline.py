@@ -65,9 +65,13 @@ def test_every_output_exists_and_opens(plant, finished):
         assert metrics["holdout_cameras"] == ["cam_00", "cam_08"] and np.isfinite(metrics["heldout"]["psnr_masked"])
         video = cv2.VideoCapture(str(day / "orbit.mp4"))
         assert video.get(cv2.CAP_PROP_FRAME_COUNT) == 8 and video.get(cv2.CAP_PROP_FRAME_WIDTH) == 96
+        assert (day / "traits.json").is_file() and (day / "organs.ply").is_file()
     growth = cv2.VideoCapture(str(out / "growth.mp4"))
     assert growth.get(cv2.CAP_PROP_FRAME_COUNT) == 8
     assert cv2.imread(str(out / "metrics.png")) is not None
+    assert cv2.imread(str(out / "traits.png")) is not None
+    for table in ("traits.csv", "leaves.csv"):
+        assert (out / table).read_text().startswith("date,")
     summary = json.loads((out / "summary.json").read_text())
     assert [d["date"] for d in summary["days"]] == [r.date for r in records] and summary["failed"] == []
     transforms = json.loads((out / "transforms.json").read_text())["days"]
@@ -111,6 +115,81 @@ def test_registration_and_world_frame_against_ground_truth(plant, finished):
         assert abs(r.plant_height_m - truth[r.date].plant_height_m) < 0.05 * truth[r.date].plant_height_m
 
 
+def test_traits_per_day_in_W_with_leaf_ids_that_follow_the_generators_leaves(plant, finished):
+    import csv
+
+    from growsplat import organs
+    from growsplat.io.cloud_io import read_cloud, read_labelled_cloud_ply
+    from growsplat.register.knn import knn
+
+    out, records = finished
+    truth = {d.date: d for d in read_ground_truth(plant)}
+    true_leaf_of, main_id = {}, {}  # tracked id -> the generator's leaf it lies on, and back
+    for r in records:
+        day = out / r.date
+        traits = json.loads((day / "traits.json").read_text())
+        ids = [leaf["id"] for leaf in traits["leaves"]]
+        assert traits["frame"] == "W" and r.traits_error is None
+        assert r.leaf_count == traits["leaf_count"] == len(ids) >= 2
+        assert r.total_leaf_area_m2 == traits["total_leaf_area_m2"]
+        assert ids == sorted(ids) and traits["next_leaf_id"] > max(ids)
+        labelled, organ = read_labelled_cloud_ply(day / "organs.ply")
+        world = read_cloud(day / "cloud.ply").transformed(np.asarray(r.T_W_k))
+        assert np.abs(labelled.points - world.points).max() < 1e-6  # float32 in the file
+        assert np.array_equal(labelled.colors, world.colors)
+        assert sorted(set(organ[organ >= organs.FIRST_LEAF].tolist())) == ids
+        # The generator's labelled points of the day (points.ply, the day's rig frame like cloud.ply) in
+        # W: each tracked leaf lies on one true leaf, the same every day, and the tracked leaf holding
+        # most of a true leaf keeps its id (a fragment the segmentation cuts off may come and go).
+        true_cloud, true_organ = read_labelled_cloud_ply(truth[r.date].organs_path)
+        index, dist = knn(true_cloud.transformed(np.asarray(r.T_W_k)).points, 1, queries=labelled.points)
+        on_truth = np.where(dist[:, 0] < 0.003, true_organ[index[:, 0]], organs.UNASSIGNED)
+        largest = {}  # true leaf -> (points, tracked id) of the tracked leaf with most of it
+        for i in ids:
+            under = on_truth[(organ == i) & (on_truth >= organs.FIRST_LEAF)]
+            assert len(under), (r.date, i)
+            true_leaf = int(np.bincount(under).argmax())
+            assert true_leaf_of.setdefault(i, true_leaf) == true_leaf, (r.date, i, true_leaf_of)
+            largest[true_leaf] = max(largest.get(true_leaf, (0, 0)), (int(np.count_nonzero(under == true_leaf)), i))
+        for true_leaf, (_, i) in largest.items():
+            assert main_id.setdefault(true_leaf, i) == i, (r.date, true_leaf, main_id)
+    with open(out / "traits.csv", newline="") as f:
+        table = list(csv.DictReader(f))
+    assert [row["date"] for row in table] == [r.date for r in records]
+    assert [int(row["leaf_count"]) for row in table] == [r.leaf_count for r in records]
+
+
+def test_a_day_without_traits_is_reported_and_the_next_tracks_against_the_last_good_one(plant, finished, tmp_path,
+                                                                                        monkeypatch):  # fmt: skip
+    import shutil
+
+    import growsplat.traits as traits
+    from growsplat.stages import stage_info
+
+    out, records = finished
+    copy = shutil.copytree(out, tmp_path / "copy")
+    real, calls = traits.measure_plant, []
+
+    def no_plant_on_the_second_day(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise traits.NotAPlantError("traits: no stem found (injected)")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(traits, "measure_plant", no_plant_on_the_second_day)
+    # Another traits setting: only the traits stages run again (nothing is trained).
+    again = run(plant, copy, apply_overrides(CONFIG, {"traits": {"min_points": 60}}), "cpu", progress=False)
+    assert len(calls) == 3 and [r.status for r in again] == ["ok", "ok", "ok"]
+    assert again[1].traits_error == "traits: no stem found (injected)" and again[1].leaf_count is None
+    assert not (copy / again[1].date / "traits.json").exists() and not (copy / again[1].date / "organs.ply").exists()
+    assert stage_info(copy / again[2].date, "traits")["tracked_from"] == again[0].date
+    first, third = (json.loads((copy / r.date / "traits.json").read_text()) for r in (again[0], again[2]))
+    assert {leaf["id"] for leaf in first["leaves"]} <= {leaf["id"] for leaf in third["leaves"]}
+    assert (copy / "traits.csv").read_text().count("\n") == 3  # the header and two days
+    summary = json.loads((copy / "summary.json").read_text())
+    assert summary["failed"] == [] and summary["days"][1]["traits_error"] == again[1].traits_error
+
+
 @pytest.mark.parametrize("resumed", [False, True])
 def test_rerun_recording_holds_the_entity_tree(plant, finished, tmp_path, resumed):
     # Resumed: every stage is finished, so the recording is made from the stored outputs alone.
@@ -125,17 +204,26 @@ def test_rerun_recording_holds_the_entity_tree(plant, finished, tmp_path, resume
     paths = set(schema.entity_paths())
     for expected in ("/rig/cam_03", "/rig/cam_03/image", "/rig/cam_03/mask", "/day/points_init", "/train/loss",
                      "/day/splats", "/register/source", "/register/target", "/register/correspondences",
-                     "/world/plant"):  # fmt: skip
+                     "/world/plant", "/world/organs", "/traits/height_cm", "/traits/leaf_count",
+                     "/traits/total_leaf_area_cm2", "/traits/leaf_area_cm2/1"):  # fmt: skip
         assert expected in paths, (expected, sorted(paths))
     assert {"day", "iteration"} <= {c.name for c in schema.index_columns()}
 
 
-def test_rerun_resumes_without_redoing_finished_stages(plant, finished):
+def test_rerun_resumes_without_redoing_finished_stages(plant, finished, monkeypatch):
+    import growsplat.traits as traits
+
     out, records = finished
-    stamps = {p: p.stat().st_mtime_ns for p in out.rglob("*.ply")}
+    written = lambda: [*out.rglob("*.ply"), *out.rglob("traits.json")]  # noqa: E731
+    stamps = {p: p.stat().st_mtime_ns for p in written()}
+    stage_keys = lambda: [json.loads((out / r.date / "stages.json").read_text())["traits"] for r in records]  # noqa: E731
+    keys = stage_keys()
+    monkeypatch.setattr(traits, "measure_plant", lambda *a, **k: pytest.fail("a finished traits stage ran again"))
     again = run(plant, out, CONFIG, "cpu", progress=False)
     assert [r.T_W_k for r in again] == [r.T_W_k for r in records]
-    assert {p: p.stat().st_mtime_ns for p in out.rglob("*.ply")} == stamps
+    measured = lambda rs: [(r.leaf_count, r.total_leaf_area_m2) for r in rs]  # noqa: E731
+    assert measured(again) == measured(records)
+    assert {p: p.stat().st_mtime_ns for p in written()} == stamps and stage_keys() == keys
 
 
 def test_a_changed_setting_redoes_only_what_it_affects(plant, finished, tmp_path):
@@ -144,10 +232,11 @@ def test_a_changed_setting_redoes_only_what_it_affects(plant, finished, tmp_path
     out, _ = finished
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
-    splats_before = {p: p.read_bytes() for p in copy.rglob("splats.ply")}
+    kept = lambda: {p: p.stat().st_mtime_ns for name in ("splats.ply", "traits.json") for p in copy.rglob(name)}  # noqa: E731
+    before = kept()
     changed = apply_overrides(CONFIG, {"orbit": {"frames": 6}})
     run(plant, copy, changed, "cpu", progress=False)
-    assert {p: p.read_bytes() for p in copy.rglob("splats.ply")} == splats_before
+    assert kept() == before
     assert cv2.VideoCapture(str(copy / "growth.mp4")).get(cv2.CAP_PROP_FRAME_COUNT) == 6
 
 
@@ -172,7 +261,7 @@ def test_kill_and_resume_gives_the_same_outputs(tmp_path):
     proc.wait()
     assert not (resumed / days[1] / "splats.ply").exists(), "killed too late: the second day had finished"
     assert _run_cli(plant, resumed).wait() == 0
-    for name in ("splats.ply", "splats_world.ply", "cloud.ply"):
+    for name in ("splats.ply", "splats_world.ply", "cloud.ply", "organs.ply", "traits.json"):
         for day in days:
             assert (resumed / day / name).read_bytes() == (reference / day / name).read_bytes(), (day, name)
     assert json.loads((resumed / "transforms.json").read_text()) == json.loads((reference / "transforms.json").read_text())

@@ -69,6 +69,14 @@ def columns(path, entity: str, blueprint: bool = False) -> dict[str, list]:
     return out
 
 
+# Organ ids of the 200 points of log_two_days's cloud on its two days (-1 unassigned, 0 stem, leaves).
+ORGANS = [np.repeat([-1, 0, 1, 2], 50).astype(np.int32), np.repeat([-1, 0, 1, 2, 4], 40).astype(np.int32)]
+TRAITS = [{"plant_height_m": 0.05, "leaf_count": 2, "total_leaf_area_m2": 3e-4,
+           "leaves": [{"id": 1, "area_m2": 2e-4}, {"id": 2, "area_m2": 1e-4}]},
+          {"plant_height_m": 0.06, "leaf_count": 3, "total_leaf_area_m2": 5e-4,
+           "leaves": [{"id": 1, "area_m2": 3e-4}, {"id": 2, "area_m2": 1.5e-4}, {"id": 4, "area_m2": 5e-5}]}]  # fmt: skip
+
+
 def log_two_days(path) -> None:
     rng = np.random.default_rng(0)
     points = rng.normal(size=(200, 3)) * 0.05
@@ -86,6 +94,8 @@ def log_two_days(path) -> None:
             logger.log_world_plant(day, small_splats(50_000 if day else 40, seed=day), max_ellipsoids=1000)
             if day:
                 logger.log_registration(day, cloud.transformed(np.linalg.inv(T)), cloud, T, max_distance_m=0.01)
+            logger.log_organs(day, cloud, ORGANS[day])
+            logger.log_traits(day, TRAITS[day])
         assert not path.exists(), "the .rrd must appear only when the recording is complete"
 
 
@@ -105,6 +115,9 @@ def test_saved_recording_holds_the_entity_tree(tmp_path):
     assert archetypes["/register/correspondences"] == {"LineStrips3D"}
     # Day 1 has more Gaussians than max_ellipsoids: logged as points, on the same entity.
     assert archetypes["/world/plant"] == {"Ellipsoids3D", "Points3D"}
+    assert archetypes["/world/organs"] == {"Points3D", "AnnotationContext"}
+    for name in ("height_cm", "leaf_count", "total_leaf_area_cm2", "leaf_area_cm2/1", "leaf_area_cm2/4"):
+        assert archetypes[f"/traits/{name}"] == {"Scalars"}, name
     assert {"day", "iteration"} <= timelines
     assert not list(tmp_path.glob(".run.rrd.*")), "temporary recording left behind"
 
@@ -116,6 +129,30 @@ def test_training_iterations_continue_across_days(tmp_path):
     assert loss["iteration"] == [0, 1, 2, 3, 4, 5]
     assert np.allclose(np.ravel(loss["Scalars:scalars"]), [1.0, 0.5, 1 / 3] * 2)
     assert columns(path, "/train/render")["iteration"] == [2, 5]
+
+
+def test_organs_are_classes_of_one_colour_each_and_traits_are_scalars_per_day(tmp_path):
+    from growsplat.viz import STEM_RGB, UNASSIGNED_CLASS_ID, UNASSIGNED_RGB, leaf_rgb
+
+    path = tmp_path / "run.rrd"
+    log_two_days(path)
+    organs = columns(path, "/world/organs")
+    assert organs["day"] == [0, 1]
+    assert [np.unique(ids).tolist() for ids in organs["Points3D:class_ids"]] == [[0, 1, 2, UNASSIGNED_CLASS_ID],
+                                                                                 [0, 1, 2, 4, UNASSIGNED_CLASS_ID]]
+    context = organs["AnnotationContext:context"][1][0]
+    by_id = {c["class_id"]: c["class_description"]["info"] for c in context}
+    assert sorted(by_id) == [0, 1, 2, 4, UNASSIGNED_CLASS_ID]
+    assert [by_id[i]["label"] for i in (0, 4, UNASSIGNED_CLASS_ID)] == ["stem", "leaf 4", "unassigned"]
+    # colours are stored as RGBA in one u32
+    rgb = lambda c: tuple((by_id[c]["color"] >> shift) & 255 for shift in (24, 16, 8))  # noqa: E731
+    assert rgb(0) == STEM_RGB and rgb(UNASSIGNED_CLASS_ID) == UNASSIGNED_RGB and rgb(4) == leaf_rgb(4)
+    colours = {STEM_RGB, UNASSIGNED_RGB, *(leaf_rgb(i) for i in range(1, 13))}
+    assert len(colours) == 14  # every leaf its own colour, none the stem's or grey
+    assert np.allclose(np.ravel(columns(path, "/traits/height_cm")["Scalars:scalars"]), [5.0, 6.0])
+    assert np.allclose(np.ravel(columns(path, "/traits/total_leaf_area_cm2")["Scalars:scalars"]), [3.0, 5.0])
+    leaf4 = columns(path, "/traits/leaf_area_cm2/4")
+    assert leaf4["day"] == [1] and np.allclose(np.ravel(leaf4["Scalars:scalars"]), [0.5])
 
 
 def test_rig_pose_is_camera_to_rig_and_principal_point_uses_pixel_corners(tmp_path):
@@ -145,7 +182,7 @@ def test_registration_lines_join_matches_within_the_threshold(tmp_path):
     assert np.allclose(columns(path, "/register/source")["Points3D:positions"][0][1], [0.5, 0.5, 0.5])
 
 
-def test_blueprint_opens_on_the_world_view(tmp_path):
+def test_blueprint_opens_on_the_world_view_beside_training_and_traits(tmp_path):
     path = tmp_path / "empty.rrd"
     open_logger(f"save:{path}").close()
     viewport = columns(path, "/viewport", blueprint=True)
@@ -153,13 +190,19 @@ def test_blueprint_opens_on_the_world_view(tmp_path):
     from rerun.chunk import RrdReader
 
     reader = RrdReader(path)
-    tabs = [c.entity_path for c in reader.stream(store=reader.blueprints()[0])
-            if "ContainerBlueprint:active_tab" in c.to_record_batch().schema.names]  # fmt: skip
-    assert len(tabs) == 1
-    active = columns(path, tabs[0], blueprint=True)["ContainerBlueprint:active_tab"][0][0]
-    view = columns(path, "/" + active, blueprint=True)
+    entities = {c.entity_path for c in reader.stream(store=reader.blueprints()[0])}
+    blueprint = {e: columns(path, e, blueprint=True) for e in entities}
+    # Two tab containers: the scenes (the world view active) and, beside them, training and traits.
+    active = [blueprint["/" + c["ContainerBlueprint:active_tab"][0][0]] for c in blueprint.values()
+              if "ContainerBlueprint:active_tab" in c]  # fmt: skip
+    assert len(active) == 2
+    view, side = sorted(active, key=lambda c: "ViewBlueprint:class_identifier" not in c)
     assert view["ViewBlueprint:class_identifier"][0] == ["3D"]
     assert view["ViewBlueprint:space_origin"][0] == ["/world"]
+    assert side["ContainerBlueprint:display_name"][0] == ["training"]
+    series = {c["ViewBlueprint:space_origin"][0][0] for c in blueprint.values()
+              if c.get("ViewBlueprint:class_identifier", [[None]])[0] == ["TimeSeries"]}  # fmt: skip
+    assert {"/train/loss", "/train/psnr", "/traits", "/traits/leaf_area_cm2"} <= series
 
 
 def test_null_logger_imports_nothing_and_does_nothing():

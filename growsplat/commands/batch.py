@@ -22,7 +22,8 @@ def add_parser(subparsers) -> None:
         help="run many plants on a Dask cluster (this machine, a multi-GPU box or a cluster)",
         description=textwrap.fill("Runs `growsplat run` on every plant of MANIFEST as a Dask task graph: one "
         "reconstruction task per (plant, day) (one GPU each where the workers have GPUs), then per "
-        "plant the registration chain and renders, then a table of all plants (OUT/batch_summary.json). "
+        "plant the registration chain, renders and traits, then a table of all plants (OUT/batch_summary.json) "
+        "and one of their traits (OUT/batch_traits.csv). "
         "Each plant's outputs go to OUT/<plant folder name>/, identical to `growsplat run`'s; a rerun "
         "skips finished stages. MANIFEST (TOML or YAML) lists the plants and the settings shared by "
         "all (the sections of --config), for example:", 96) + "\n\n" + MANIFEST_EXAMPLE,
@@ -80,5 +81,6 @@ def run(args) -> int:
         if cluster is not None:
             cluster.close()
     print("\n" + format_summary(summary))
-    print(f"\nresults in {args.out}/<plant>/ (as `growsplat run` writes them); table in {args.out}/batch_summary.json")
+    print(f"\nresults in {args.out}/<plant>/ (as `growsplat run` writes them); tables in {args.out}/batch_summary.json "
+          f"and {args.out}/batch_traits.csv")  # fmt: skip
     return exit_code(summary)

@@ -69,7 +69,8 @@ def ensure_plant(folder: Path, size: DemoSize, device) -> Path:
 
 
 def compare_with_truth(plant: Path, records) -> None:
-    """Print each registered pair's error against the generator's ground truth."""
+    """Print each registered pair's error and each day's leaf count and leaf area against the
+    generator's ground truth."""
     import numpy as np
 
     from growsplat.geometry import invert_transform, transform_error
@@ -85,6 +86,14 @@ def compare_with_truth(plant: Path, records) -> None:
         height = truth[r.date].plant_height_m
         print(f"  {r.date} -> {r.registered_to}: rotation {rot_deg:.2f} deg, translation {trans_m * 1e3:.2f} mm "
               f"({100 * trans_m / height:.2f}% of the plant height)")  # fmt: skip
+    print("\ntraits vs the synthetic ground truth:")
+    for r in records:
+        if r.leaf_count is not None:
+            true = truth[r.date]
+            print(f"  {r.date}: {r.leaf_count} leaves (truth {true.leaf_count}), leaf area "
+                  f"{r.total_leaf_area_m2 * 1e4:.1f} cm2 (truth {true.leaf_area_m2 * 1e4:.1f})")  # fmt: skip
+        elif r.traits_error:
+            print(f"  {r.date}: no traits: {r.traits_error}")
 
 
 def run(args) -> int:
@@ -108,6 +117,7 @@ def run(args) -> int:
     if records:
         compare_with_truth(plant, records)
         print(f"\nlook at: {args.out / 'run' / 'growth.mp4'} (the plant growing), "
-              f"{args.out / 'run' / 'metrics.png'}, {args.out / 'run' / '<date>' / 'orbit.mp4'}, "
+              f"{args.out / 'run' / 'metrics.png'}, {args.out / 'run' / 'traits.png'}, "
+              f"{args.out / 'run' / '<date>' / 'orbit.mp4'}, "
               f"and the recording: rerun {args.out / 'run' / 'run.rrd'}")  # fmt: skip
     return code

@@ -13,8 +13,10 @@ def add_parser(subparsers) -> None:
         "run",
         help="reconstruct, register and render every day of a plant (resumes when rerun)",
         description="For each capture day: train Gaussian splats, filter them into a point cloud, "
-        "register it to the previous day, move it into the world frame W and render an orbit video; "
-        "then the growth video, transforms.json, summary.json and metrics.png. Finished stages are "
+        "register it to the previous day, move it into the world frame W, render an orbit video, segment "
+        "the stem and each leaf and measure their traits (leaf ids follow each leaf from day to day); then "
+        "the growth video, transforms.json, summary.json, metrics.png and the trait tables traits.csv, "
+        "leaves.csv and traits.png. Finished stages are "
         "skipped on a rerun; a changed setting redoes only the stages it affects.",
     )
     p.add_argument("plant_dir", type=Path, help="plant folder (calibration + YYYY-MM-DD day folders)")
@@ -28,7 +30,7 @@ def add_run_arguments(p) -> None:
     p.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
     p.add_argument("--rerun", default=None, metavar="SINK", help=RERUN_HELP)
     p.add_argument("--config", type=Path, default=None, help="JSON/YAML file of settings (sections recon, filter, "
-                   "register, orbit; top-level image_scale, holdout_every)")  # fmt: skip
+                   "register, orbit, traits; top-level image_scale, holdout_every)")  # fmt: skip
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override one setting, e.g. --set recon.iterations=3000 (repeatable)")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -45,15 +47,18 @@ def print_table(records) -> None:
     """The final per-day table."""
     fmt = lambda v, spec: "-" if v is None else format(v, spec)  # noqa: E731
     print(f"{'date':<10}  {'status':<22} {'PSNR dB':>7} {'gauss':>7} {'fitness':>7} {'conf.':>5} {'RMSE mm':>7} "
-          f"{'height cm':>9}")
+          f"{'height cm':>9} {'leaves':>6} {'leaf cm2':>8}")
+    scaled = lambda v, factor: None if v is None else v * factor  # noqa: E731
     for r in records:
         print(f"{r.date:<10}  {r.status:<22} {fmt(r.psnr_heldout_db, '7.2f')} {fmt(r.num_gaussians, '7d')} "
               f"{fmt(r.registration_fitness, '7.3f')} {fmt(r.registration_confidence, '5.2f')} "
-              f"{fmt(None if r.registration_rmse_m is None else r.registration_rmse_m * 1e3, '7.2f')} "
-              f"{fmt(None if r.plant_height_m is None else r.plant_height_m * 100, '9.1f')}")  # fmt: skip
+              f"{fmt(scaled(r.registration_rmse_m, 1e3), '7.2f')} {fmt(scaled(r.plant_height_m, 100), '9.1f')} "
+              f"{fmt(r.leaf_count, '6d')} {fmt(scaled(r.total_leaf_area_m2, 1e4), '8.1f')}")  # fmt: skip
     for r in records:
         if r.message:
             print(f"  {r.message}")
+        if r.traits_error:
+            print(f"  {r.date}: no traits: {r.traits_error}")
         if r.skipped_views and r.status != "input_failed":
             print(f"  {r.date}: trained without {len(r.skipped_views)} view(s): "
                   + ", ".join(v.split(":", 1)[0] for v in r.skipped_views) + " (summary.json says why)")
@@ -73,7 +78,8 @@ def execute(plant_dir: Path, out: Path, config, args) -> tuple[int, list]:
         print(f"growsplat run: {e}\n  finished days are kept in {out}; fix the cause and rerun to resume", file=sys.stderr)
         return 1, []
     print_table(records)
-    print(f"\nresults in {out}: growth.mp4, transforms.json, summary.json, metrics.png, <date>/orbit.mp4")
+    print(f"\nresults in {out}: growth.mp4, transforms.json, summary.json, metrics.png, traits.csv, leaves.csv, "
+          "traits.png, <date>/orbit.mp4, <date>/traits.json, <date>/organs.ply")
     return (0 if all(r.status == "ok" for r in records) else 3), records
 
 
