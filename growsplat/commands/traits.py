@@ -42,7 +42,11 @@ def plant_frame_of(cloud, up, device: str = "cpu") -> np.ndarray:
     with ``up`` the stem near that direction, without it the best stem along any principal axis
     (which a leaf hanging straight down can win: the real maize plant's does)."""
     from growsplat.register.frame import plant_frame, stem_frame_near
+    from growsplat.register.pair import PairConfig, downsampled
 
+    # The stem fit as registration does it: on at most PairConfig.max_points (a laser scan's
+    # 340 000 points took minutes, and the fit needs no more).
+    cloud = downsampled(cloud, PairConfig().max_points)
     frame = stem_frame_near(cloud, up, device=device) if up is not None else plant_frame(cloud, None, device)
     return frame.T_cloud_plant()
 
