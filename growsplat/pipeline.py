@@ -292,8 +292,9 @@ def traits_day(plant: Plant, k: int, out: Path, keys: dict, T_W_k: np.ndarray, p
     date = plant.days[k].date
     folder = Path(out) / date
     before = None if previous is None else Path(out) / plant.days[previous].date
-    # C_k is a splat cloud: its centres stop about a pixel's footprint short of every edge.
-    measuring = for_splats(config.traits, pixel_footprint_m(plant.rig, rig_aim_point(plant)))
+    # C_k is a splat cloud: its centres stop about a training pixel's footprint short of every edge
+    # (a rig pixel's over image_scale).
+    measuring = for_splats(config.traits, pixel_footprint_m(plant.rig, rig_aim_point(plant)) / config.image_scale)
     key = fingerprint("traits", keys[f"world:{date}"], None if before is None else keys[f"traits:{before.name}"],
                       measuring)  # fmt: skip
     if not is_done(folder, "traits", key):
