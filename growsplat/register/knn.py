@@ -101,10 +101,16 @@ def voxel_downsample(cloud: Cloud, voxel: float) -> Cloud:
     return Cloud(mean(cloud.points), colors, normals)
 
 
-def remove_outliers(cloud: Cloud, k: int = 8, factor: float = 3.0, device: str = "cpu") -> Cloud:
-    """Drop isolated points: mean distance to the k nearest above ``factor`` times the median."""
-    if len(cloud) <= k:
-        return cloud
-    _, dist = knn(cloud.points, k + 1, device=device)
+def isolated(points: np.ndarray, k: int = 8, factor: float = 3.0, device: str = "cpu") -> np.ndarray:
+    """(N,) bool: points whose mean distance to their k nearest exceeds ``factor`` times the median
+    (none when there are no more than k points)."""
+    if len(points) <= k:
+        return np.zeros(len(points), dtype=bool)
+    _, dist = knn(points, k + 1, device=device)
     spread = dist[:, 1:].mean(axis=1)
-    return cloud.select(spread <= factor * np.median(spread))
+    return spread > factor * np.median(spread)
+
+
+def remove_outliers(cloud: Cloud, k: int = 8, factor: float = 3.0, device: str = "cpu") -> Cloud:
+    """Drop isolated points (:func:`isolated`)."""
+    return cloud.select(~isolated(cloud.points, k, factor, device))

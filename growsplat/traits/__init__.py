@@ -15,7 +15,7 @@ import numpy as np
 
 from growsplat import organs
 from growsplat.cloud import Cloud, EmptyCloudError
-from growsplat.register.knn import knn, voxel_downsample
+from growsplat.register.knn import isolated, knn, voxel_downsample
 from growsplat.traits.measure import LeafTraits, PlantTraits, StemTraits, plant_traits
 from growsplat.traits.segment import SegmentConfig, Segmentation, point_scale, segment_organs
 
@@ -71,15 +71,6 @@ class PlantOrgans:
     segmentation: Segmentation
     kept: np.ndarray
     samples: np.ndarray
-
-
-def isolated(points: np.ndarray, k: int, factor: float, device: str = "cpu") -> np.ndarray:
-    """(N,) bool: points whose mean distance to their k nearest exceeds ``factor`` x the median."""
-    if len(points) <= k:
-        return np.zeros(len(points), dtype=bool)
-    _, dist = knn(points, k + 1, device=device)
-    spread = dist[:, 1:].mean(axis=1)
-    return spread > factor * np.median(spread)
 
 
 def measure_plant(points: np.ndarray, config: TraitsConfig = TraitsConfig(), device: str = "cpu") -> PlantOrgans:
@@ -139,7 +130,6 @@ __all__ = [
     "Segmentation",
     "StemTraits",
     "TraitsConfig",
-    "isolated",
     "for_splats",
     "measure_plant",
     "pixel_footprint_m",
