@@ -8,8 +8,8 @@ import sys
 
 from growsplat import __version__
 
-COMMANDS = ("validate", "export", "synth", "render", "align", "register", "traits", "reconstruct", "run", "demo",
-            "batch")
+COMMANDS = ("validate", "export", "synth", "render", "align", "track", "register", "traits", "reconstruct", "run",
+            "demo", "batch")
 
 
 def build_parser() -> argparse.ArgumentParser:

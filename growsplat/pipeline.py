@@ -14,10 +14,16 @@ For every capture day k of a plant (rig calibration + images I_k, masks M_k, opt
 4. **World frame.** The first day defines W: origin at the stem base, +z along the growth
    direction (T_W_0). Later days compose T_W_k = T_W_prev T_prev_k.
 5. **Rendering.** S_k moved into W is rendered along one orbit at rig height, the same every day.
-6. **Organs and traits.** C_k moved into W (W is the plant frame: origin at the stem base, z up the
+6. **Growth.** The non-rigid part of the paper's T_k P_k + d_k: an embedded deformation graph d_k
+   carries the last registered day's cloud, in W, onto C_k in W (growsplat.deform), its edges kept
+   within the older day's organs and every point's |d_k|^2 bounded by beta (a growth rate per plant
+   size and day). It follows each bit of tissue from day to day; a solve that fails its checks is
+   recorded and the day keeps its rigid registration.
+7. **Organs and traits.** C_k moved into W (W is the plant frame: origin at the stem base, z up the
    stem) is segmented into the stem and each leaf and measured (growsplat.traits: height, leaf
    count and areas, stem, internodes, per-leaf length, width, inclination, azimuth, insertion).
-   Each leaf takes the id of the leaf it overlaps on the last day with traits, or the next unused
+   Each leaf takes the id of the leaf it overlaps on the last day with traits (that day's organs
+   moved by d_k when the field starts there), or the next unused
    id when it is new (growsplat.traits.track), so a leaf keeps its id as it grows. A day whose
    cloud shows no plant records why; the next day tracks against the last good one.
 
@@ -42,6 +48,7 @@ import torch
 from growsplat import organs
 from growsplat.cloud import EmptyCloudError
 from growsplat.data import Plant, crop_to_mask, day_views, load_plant
+from growsplat.deform import DeformConfig
 from growsplat.geometry import transform_points
 from growsplat.io.atomic import FolderBusy, folder_lock, remove_stale_temporaries, write_json
 from growsplat.io.rig_files import rig_to_dict
@@ -73,6 +80,7 @@ class RunConfig:
     register: PairConfig = field(default_factory=PairConfig)
     orbit: OrbitConfig = field(default_factory=OrbitConfig)
     traits: TraitsConfig = field(default_factory=TraitsConfig)
+    deform: DeformConfig = field(default_factory=DeformConfig)
     image_scale: float = 1.0  # images are resized by this factor for training and evaluation
     crop_margin: float | None = 0.1  # views are cut to the mask box grown by this fraction; None: whole images
     holdout_every: int = 8  # cameras 0, 8, ... (rig order) are held out for evaluation; 0: none
@@ -102,6 +110,12 @@ class DayRecord:
     leaf_count: int | None = None  # from traits.json: set only for days with traits
     total_leaf_area_m2: float | None = None
     traits_error: str | None = None  # why a registered day has no traits (its cloud shows no plant)
+    growth_from: str | None = None  # the day the deformation field starts from
+    growth_ok: bool | None = None
+    growth_fitness: float | None = None
+    growth_max_displacement_m: float | None = None
+    growth_mean_displacement_m: float | None = None
+    growth_error: str | None = None  # why the growth solve failed its checks
     T_prev_k: list | None = None
     T_W_k: list | None = None
 
@@ -276,6 +290,48 @@ def render_day(plant: Plant, k: int, out: Path, keys: dict, T_W_k: np.ndarray, o
     keys[f"world:{plant.days[k].date}"] = world_key
 
 
+def growth_day(plant: Plant, k: int, reference: int, out: Path, keys: dict, T_W: dict, config: RunConfig,
+               device, log=None) -> dict:  # fmt: skip
+    """Stage 6 for day k: the deformation field from day ``reference`` (the last registered day) to
+    day k, both clouds in W (growsplat.deform.solve_growth; graph edges within the reference day's
+    organs when it has them).
+
+    Writes growth.json (the solve's figures: beta [m^2], displacements [m], fitness, ``from``, the
+    day gap ``days``) and, when the solve passed its checks, deformation.npz (the field, in W).
+    Returns growth.json's content.
+    """
+    from growsplat.deform import DeformationError, DeformationField, solve_growth
+    from growsplat.io.cloud_io import read_cloud, read_labelled_cloud_ply
+
+    date, older_date = plant.days[k].date, plant.days[reference].date
+    folder, older_folder = Path(out) / date, Path(out) / older_date
+    organs_key = keys.get(f"traits:{older_date}")
+    key = fingerprint("deform", keys[f"world:{date}"], keys[f"world:{older_date}"], organs_key, config.deform)
+    older = read_cloud(older_folder / "cloud.ply").transformed(T_W[reference])
+    if not is_done(folder, "deform", key):
+        # organs.ply holds cloud.ply's points in the same order, with their organ ids.
+        organ = read_labelled_cloud_ply(older_folder / "organs.ply")[1] if organs_key else None
+        newer = read_cloud(folder / "cloud.ply").transformed(T_W[k])
+        days = float((np.datetime64(date) - np.datetime64(older_date)) / np.timedelta64(1, "D"))
+        (folder / "deformation.npz").unlink(missing_ok=True)
+        try:
+            result = solve_growth(older, newer, np.eye(4), days, config.deform, organ, warp_device(device))
+            info = {"from": older_date, "days": days, **result.to_json()}
+            if result.ok:
+                result.field.save(folder / "deformation.npz")
+        except DeformationError as e:
+            info = {"from": older_date, "days": days, "ok": False, "reason": str(e)}
+        write_json(folder / "growth.json", info)
+        mark_done(folder, "deform", key, ["growth.json"] + (["deformation.npz"] if info["ok"] else []), info)
+    info = json.loads((folder / "growth.json").read_text())
+    if info["ok"]:
+        keys[f"deform:{date}"] = key
+        if log:
+            field = DeformationField.load(folder / "deformation.npz")
+            log.log_growth(k, older.points, field.apply(older.points, warp_device(device)))
+    return info
+
+
 def traits_day(plant: Plant, k: int, out: Path, keys: dict, T_W_k: np.ndarray, previous: int | None,
                config: RunConfig, device, log=None) -> dict:  # fmt: skip
     """Stage 6 for day k: organs and traits of C_k in W, leaf ids tracked from day ``previous``
@@ -295,8 +351,12 @@ def traits_day(plant: Plant, k: int, out: Path, keys: dict, T_W_k: np.ndarray, p
     # C_k is a splat cloud: its centres stop about a training pixel's footprint short of every edge
     # (a rig pixel's over image_scale).
     measuring = for_splats(config.traits, pixel_footprint_m(plant.rig, rig_aim_point(plant)) / config.image_scale)
+    # The older day's organs are carried onto this day by the growth field when it starts there.
+    field_path = folder / "deformation.npz"
+    carried = before is not None and f"deform:{date}" in keys and \
+        json.loads((folder / "growth.json").read_text())["from"] == before.name  # fmt: skip
     key = fingerprint("traits", keys[f"world:{date}"], None if before is None else keys[f"traits:{before.name}"],
-                      measuring)  # fmt: skip
+                      measuring, keys[f"deform:{date}"] if carried else None)  # fmt: skip
     if not is_done(folder, "traits", key):
         cloud = read_cloud(folder / "cloud.ply").transformed(T_W_k)
         try:
@@ -306,7 +366,8 @@ def traits_day(plant: Plant, k: int, out: Path, keys: dict, T_W_k: np.ndarray, p
                 (folder / name).unlink(missing_ok=True)
             mark_done(folder, "traits", key, [], {"ok": False, "reason": str(e)})
         else:
-            traits, organ = tracked_leaves(found, cloud.points, before, warp_device(device))
+            traits, organ = tracked_leaves(found, cloud.points, before, warp_device(device),
+                                           field_path if carried else None)  # fmt: skip
             write_labelled_cloud_ply(folder / "organs.ply", cloud, organ)
             write_json(folder / "traits.json", traits)
             mark_done(folder, "traits", key, ["traits.json", "organs.ply"],
@@ -320,11 +381,13 @@ def traits_day(plant: Plant, k: int, out: Path, keys: dict, T_W_k: np.ndarray, p
     return info
 
 
-def tracked_leaves(found: PlantOrgans, points_W: np.ndarray, before: Path | None,
-                   device: str) -> tuple[dict, np.ndarray]:  # fmt: skip
+def tracked_leaves(found: PlantOrgans, points_W: np.ndarray, before: Path | None, device: str,
+                   field_path: Path | None = None) -> tuple[dict, np.ndarray]:  # fmt: skip
     """(traits.json content, (N,) organ ids) of a measured day with its leaves renumbered by the
     leaves they continue in ``before`` (the folder of the last day with traits: its organs.ply and
-    next_leaf_id), new leaves numbered on from there."""
+    next_leaf_id), new leaves numbered on from there. With ``field_path`` (a deformation.npz from
+    ``before`` to this day, in W) the older organs are first moved to where they grew."""
+    from growsplat.deform import DeformationField
     from growsplat.io.cloud_io import read_labelled_cloud_ply
     from growsplat.traits.track import relabel, track_leaves, tracking_radius
 
@@ -333,6 +396,8 @@ def tracked_leaves(found: PlantOrgans, points_W: np.ndarray, before: Path | None
     else:
         cloud, older_organ = read_labelled_cloud_ply(before / "organs.ply")
         older, next_id = cloud.points, json.loads((before / "traits.json").read_text())["next_leaf_id"]
+        if field_path is not None:
+            older = DeformationField.load(field_path).apply(older, device)
     ids = track_leaves(older, older_organ, points_W, found.organ, tracking_radius(points_W), next_id, device=device)
     traits = found.traits.to_json()
     traits["leaves"] = sorted(({**leaf, "id": ids[leaf["id"]]} for leaf in traits["leaves"]),
@@ -370,7 +435,7 @@ def plant_orbit(plant: Plant, T_W_0: np.ndarray, config: OrbitConfig) -> list:
 
 
 def _fill_day_record(record: DayRecord, folder: Path, registration: dict | None, T_W_k: np.ndarray | None,
-                     traits: dict | None) -> None:  # fmt: skip
+                     traits: dict | None, growth: dict | None) -> None:  # fmt: skip
     metrics = json.loads((folder / "metrics.json").read_text())
     heldout = metrics.get("heldout", {})
     record.psnr_heldout_db = heldout.get("psnr_masked")
@@ -395,6 +460,12 @@ def _fill_day_record(record: DayRecord, folder: Path, registration: dict | None,
         record.leaf_count, record.total_leaf_area_m2 = measured["leaf_count"], measured["total_leaf_area_m2"]
     elif traits is not None:
         record.traits_error = traits["reason"]
+    if growth is not None:
+        record.growth_from, record.growth_ok = growth["from"], growth["ok"]
+        record.growth_fitness = growth.get("fitness")
+        record.growth_max_displacement_m = growth.get("max_displacement_m")
+        record.growth_mean_displacement_m = growth.get("mean_displacement_m")
+        record.growth_error = growth["reason"] or None
 
 
 def write_sequence(out: Path, records: list[DayRecord]) -> None:
@@ -468,12 +539,14 @@ def run(plant_dir: Path, out: Path, config: RunConfig = RunConfig(), device=None
                 record.message = f"{day.date}: {e}"
                 write_sequence(out, records)
                 continue
-            registration, traits = register_day(plant, k, reference, out, keys, config, device, log), None
+            registration, traits, grown = register_day(plant, k, reference, out, keys, config, device, log), None, None
             if registration["ok"]:
                 T_W[k] = np.asarray(registration["T_W_0"]) if reference is None else \
                     T_W[reference] @ np.asarray(registration["T_prev_k"])  # fmt: skip
                 orbit = orbit or plant_orbit(plant, T_W[k], config.orbit)
                 render_day(plant, k, out, keys, T_W[k], orbit, config, device, log)
+                if reference is not None:
+                    grown = growth_day(plant, k, reference, out, keys, T_W, config, device, log)
                 traits = traits_day(plant, k, out, keys, T_W[k], traits_reference, config, device, log)
                 traits_reference = k if traits["ok"] else traits_reference
                 reference = k
@@ -482,7 +555,7 @@ def run(plant_dir: Path, out: Path, config: RunConfig = RunConfig(), device=None
                 target = "the world frame" if reference is None else plant.days[reference].date
                 record.status = "registration_failed"
                 record.message = f"{day.date}: registration to {target} failed: {registration['reason']}"
-            _fill_day_record(record, folder, registration, T_W.get(k), traits)
+            _fill_day_record(record, folder, registration, T_W.get(k), traits, grown)
             write_sequence(out, records)
         if orbit is not None:
             growth(plant, out, keys, records, orbit, config, device)

@@ -40,6 +40,7 @@ SINK_FORMS = "save:FILE.rrd, spawn, connect, connect:URL or serve"
 SOURCE_RGB = (255, 140, 0)
 TARGET_RGB = (40, 120, 255)
 MATCH_RGB = (220, 220, 220)
+GROWTH_RGB = (230, 60, 200)
 PLANT_CLASS_ID = 1
 WEB_PORT = 9090
 STEM_RGB = (140, 90, 40)
@@ -280,6 +281,17 @@ class Logger:
         """``world/plant``: the day's splats or cloud already moved into W, on the ``day`` timeline."""
         self._at_day(day)
         self._rec.log("world/plant", _plant_archetype(plant_in_W, max_ellipsoids))
+
+    @_when_enabled
+    def log_growth(self, day: int, older_W: np.ndarray, moved_W: np.ndarray, max_arrows: int = 2000) -> None:
+        """``world/growth``: arrows from the last day's points (N, 3) [m, W] to where the growth field
+        carried them on this day (an evenly spaced subset of at most ``max_arrows``)."""
+        import rerun as rr
+
+        step = max(1, -(-len(older_W) // max_arrows))
+        self._at_day(day)
+        self._rec.log("world/growth", rr.Arrows3D(origins=older_W[::step], vectors=(moved_W - older_W)[::step],
+                                                  colors=GROWTH_RGB))
 
     @_when_enabled
     def log_organs(self, day: int, cloud_in_W: Cloud, organ: np.ndarray) -> None:

@@ -17,7 +17,7 @@ import pytest
 
 from growsplat.config import apply_overrides
 from growsplat.data import DatasetError
-from growsplat.geometry import invert_transform, transform_error
+from growsplat.geometry import invert_transform, transform_error, transform_points
 from growsplat.pipeline import OutputError, RunConfig, run
 from growsplat.synthetic import generate
 from growsplat.synthetic.dataset import read_ground_truth
@@ -115,6 +115,31 @@ def test_registration_and_world_frame_against_ground_truth(plant, finished):
         assert abs(r.plant_height_m - truth[r.date].plant_height_m) < 0.05 * truth[r.date].plant_height_m
 
 
+def test_growth_fields_follow_the_generators_material_flow(plant, finished):
+    """Each day's deformation field (from the day before, in W) carries the older day's material
+    points towards where the generator grew them: measured on these trained clouds, mean end-point
+    error 0.14 and 0.11 x the rigid-only error (1.07 % and 1.34 % of the height); the bound is the
+    issue's target 0.3."""
+    from growsplat.deform import DeformationField
+    from growsplat.synthetic.dataset import read_flow
+
+    out, records = finished
+    truth = {d.date: d for d in read_ground_truth(plant)}
+    summary = json.loads((out / "summary.json").read_text())["days"]
+    assert summary[0]["growth_from"] is None
+    for older, newer, row in zip(records[:-1], records[1:], summary[1:]):
+        growth = json.loads((out / newer.date / "growth.json").read_text())
+        assert growth["ok"] and growth["from"] == older.date and row["growth_ok"] and row["growth_from"] == older.date
+        assert row["growth_max_displacement_m"] == growth["max_displacement_m"] <= np.sqrt(growth["beta"])
+        field = DeformationField.load(out / newer.date / "deformation.npz")
+        points, moved, _ = read_flow(truth[newer.date].flow_from_previous_path)
+        start = transform_points(np.asarray(older.T_W_k), points.astype(np.float64))
+        goal = transform_points(np.asarray(newer.T_W_k), moved.astype(np.float64))
+        rigid = np.linalg.norm(start - goal, axis=1).mean()
+        grown = np.linalg.norm(field.apply(start) - goal, axis=1).mean()
+        assert grown < 0.3 * rigid, (newer.date, grown, rigid)
+
+
 def test_traits_per_day_in_W_with_leaf_ids_that_follow_the_generators_leaves(plant, finished):
     import csv
 
@@ -204,7 +229,7 @@ def test_rerun_recording_holds_the_entity_tree(plant, finished, tmp_path, resume
     paths = set(schema.entity_paths())
     for expected in ("/rig/cam_03", "/rig/cam_03/image", "/rig/cam_03/mask", "/day/points_init", "/train/loss",
                      "/day/splats", "/register/source", "/register/target", "/register/correspondences",
-                     "/world/plant", "/world/organs", "/traits/height_cm", "/traits/leaf_count",
+                     "/world/plant", "/world/organs", "/world/growth", "/traits/height_cm", "/traits/leaf_count",
                      "/traits/total_leaf_area_cm2", "/traits/leaf_area_cm2/1"):  # fmt: skip
         assert expected in paths, (expected, sorted(paths))
     assert {"day", "iteration"} <= {c.name for c in schema.index_columns()}

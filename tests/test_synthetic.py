@@ -49,7 +49,8 @@ from growsplat.synthetic import (
     sample_surface_with_faces,
     write_mesh_ply,
 )
-from growsplat.synthetic.plant import _Plant
+from growsplat.synthetic.dataset import read_flow, write_flow
+from growsplat.synthetic.plant import STREAM_FLOW, _Plant, _same_material_faces, material_flow, stream_rng
 from growsplat.warp_runtime import init
 
 wp = init()
@@ -274,6 +275,63 @@ def test_day_cloud_labels_points_with_their_organ():
         assert distance.max() < 6 * config.point_noise_m, f"organ {i}: {distance.max():.4f} m off its surface"
 
 
+def _barycentric(triangles: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(n, 3) barycentric weights of points (n, 3) in the planes of triangles (n, 3 corners, 3)."""
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    e1, e2, d = b - a, c - a, points - a
+    d11, d12, d22 = (np.einsum("nd,nd->n", x, y) for x, y in ((e1, e1), (e1, e2), (e2, e2)))
+    d1, d2 = np.einsum("nd,nd->n", d, e1), np.einsum("nd,nd->n", d, e2)
+    det = d11 * d22 - d12 * d12
+    u, v = (d22 * d1 - d12 * d2) / det, (d11 * d2 - d12 * d1) / det
+    return np.stack([1.0 - u - v, u, v], axis=1)
+
+
+def test_material_flow_keeps_each_point_on_its_organ_with_its_colour():
+    import open3d as o3d
+
+    params = GrowthParams(seed=3)
+    older_day, newer_day, n = 7, 8, 20000
+    older, newer = plant_mesh(params, older_day), plant_mesh(params, newer_day)
+    flow = material_flow(params, older_day, newer_day, n, np.random.default_rng(0))
+    points, moved, organ = flow["points"], flow["moved"], flow["organ"]
+    assert points.shape == moved.shape == (n, 3) and points.dtype == moved.dtype == np.float64
+    assert organ.shape == (n,) and organ.dtype == np.int32
+    # The same draws as surface sampling of the older plant: the same points, on known faces.
+    same, older_colors, _, faces = sample_surface_with_faces(older, n, np.random.default_rng(0))
+    np.testing.assert_array_equal(points, same)
+    np.testing.assert_array_equal(organ, older.face_organ()[faces])
+    assert np.all(older.plant_faces[faces])
+    for i in np.unique(organ):
+        # Open3D's closest points on the organ's own sub-meshes, the newer face's weights in float64.
+        on_older = _distance_to_surface(older.select_faces(older.face_organ() == i), points[organ == i])
+        assert on_older.max() < 1e-6, f"organ {i}: {on_older.max():.2e} m off the older surface"
+        organ_newer, there = newer.select_faces(newer.face_organ() == i), moved[organ == i]
+        closest = _open3d_scene(organ_newer).compute_closest_points(o3d.core.Tensor(there.astype(np.float32)))
+        distance = np.linalg.norm(closest["points"].numpy() - there, axis=1)
+        assert distance.max() < 1e-6, f"organ {i}: {distance.max():.2e} m off the newer surface"
+        # Colours live on the parametric coordinates, so the same material keeps its colour.
+        corners = organ_newer.faces[closest["primitive_ids"].numpy().astype(np.int64)]
+        weights = _barycentric(organ_newer.vertices[corners], there)
+        newer_colors = np.einsum("nk,nkd->nd", weights, organ_newer.colors[corners].astype(np.float64))
+        np.testing.assert_allclose(newer_colors, older_colors[organ == i], atol=1e-6, err_msg=f"organ {i}")
+    # A growing blade stretches from its base: its tip (s near 1) moves further than its base.
+    ns, nw = params.leaf_quads
+    travelled = np.linalg.norm(moved - points, axis=1)
+    # (The newest leaf is left out: a few millimetres long, it holds too few samples.)
+    for k in range(leaf_count(params, older_day) - 1):
+        blade = older.select_faces(_leaf_faces(older, k))
+        on_blade = _leaf_faces(older, k)[faces]
+        nearest = np.argmin(((points[on_blade, None] - blade.vertices[None]) ** 2).sum(-1), axis=1)
+        s = nearest // (nw + 1) / ns
+        base, tip = travelled[on_blade][s < 0.2], travelled[on_blade][s > 0.8]
+        assert len(base) > 10 and len(tip) > 10 and tip.mean() > base.mean(), f"leaf {k}"
+    with pytest.raises(ValueError, match="older_day_index <= newer_day_index"):
+        material_flow(params, newer_day, older_day, 10, np.random.default_rng(0))
+    lost_face = newer.select_faces(np.arange(len(newer.faces)) != np.flatnonzero(_leaf_faces(newer, 2))[0])
+    with pytest.raises(ValueError, match="leaf 2 has 1152 leaf faces on the older day and 1151 on the newer"):
+        _same_material_faces(older, lost_face)
+
+
 def test_labelled_cloud_ply_round_trip_and_foreign_files(tmp_path):
     from plyfile import PlyData, PlyElement
 
@@ -311,6 +369,22 @@ def test_ground_truth_without_organs_reads_as_none(tmp_path):
     (tmp_path / "ground_truth.json").write_text(json.dumps({"days": [day]}))
     (truth,) = read_ground_truth(tmp_path)
     assert truth.stem is truth.leaves is truth.internode_lengths_m is truth.organs_path is None
+    assert truth.flow_from_previous_path is None
+
+
+def test_flow_file_round_trip_and_foreign_files(tmp_path):
+    rng = np.random.default_rng(0)
+    points, moved, organ = rng.normal(0.0, 0.1, (5, 3)), rng.normal(0.0, 0.1, (5, 3)), np.arange(5, dtype=np.int32)
+    write_flow(tmp_path / "f.npz", points, moved, organ)
+    assert [p.name for p in tmp_path.iterdir()] == ["f.npz"], "no temporary file left behind"
+    back = read_flow(tmp_path / "f.npz")
+    for stored, original in zip(back, (points.astype(np.float32), moved.astype(np.float32), organ)):
+        assert stored.dtype == original.dtype and np.array_equal(stored, original)
+    with pytest.raises(ValueError, match="must be"):
+        write_flow(tmp_path / "g.npz", points, moved[:-1], organ)
+    np.savez(tmp_path / "other.npz", points=points)
+    with pytest.raises(ValueError, match="other.npz: not a material flow file"):
+        read_flow(tmp_path / "other.npz")
 
 
 # ----------------------------------------------------------------------------------- rig and renderer
@@ -455,6 +529,8 @@ def test_generate_writes_a_valid_deterministic_dataset(tmp_path):
     c = generate(tmp_path / "c", 3, W, H, seed=12, device="cpu")
     files_a, files_b, files_c = _files(a), _files(b), _files(c)
     assert files_a == files_b, "same seed and size must give byte-identical files"
+    flows = sorted(name for name in files_a if name.endswith("_flow.npz"))
+    assert len(flows) == 2 and all(files_a[name] == files_b[name] for name in flows)
     pngs = [name for name in files_a if name.endswith(".png")]
     assert len(pngs) == 3 * 15 * 2
     day0 = sorted(name for name in files_a if name.endswith("images/cam_00.png"))[0].split("/")[0]
@@ -471,6 +547,25 @@ def test_generate_writes_a_valid_deterministic_dataset(tmp_path):
 
     truth = read_ground_truth(a)
     assert [d.date for d in truth] == [d.date for d in plant.days]
+    records = json.loads((a / "ground_truth.json").read_text())["days"]
+    assert "flow_from_previous" not in records[0] and truth[0].flow_from_previous_path is None
+    growth, n = GrowthParams(seed=11), SyntheticConfig().points_per_day
+    for older, newer in zip(truth, truth[1:]):
+        assert newer.flow_from_previous_path == a / f"ground_truth/{older.date}_{newer.date}_flow.npz"
+        assert str(newer.flow_from_previous_path.relative_to(a)) in flows
+        with np.load(newer.flow_from_previous_path) as data:
+            assert sorted(data.files) == ["moved", "organ", "points"]
+        points, moved, organ = read_flow(newer.flow_from_previous_path)
+        assert points.shape == moved.shape == (n, 3) and organ.shape == (n,)
+        assert points.dtype == moved.dtype == np.float32 and organ.dtype == np.int32
+        # Each file in its own day's rig frame: back in P, they are material_flow's points.
+        rng = stream_rng(growth, STREAM_FLOW, older.day_index)
+        expected = material_flow(growth, older.day_index, newer.day_index, n, rng)
+        back = transform_points(invert_transform(older.T_rig_plant), points.astype(np.float64))
+        np.testing.assert_allclose(back, expected["points"], atol=1e-6)
+        back = transform_points(invert_transform(newer.T_rig_plant), moved.astype(np.float64))
+        np.testing.assert_allclose(back, expected["moved"], atol=1e-6)
+        np.testing.assert_array_equal(organ, expected["organ"])
     for earlier, later in zip(truth, truth[1:]):
         assert earlier.plant_height_m < later.plant_height_m and earlier.leaf_area_m2 < later.leaf_area_m2
     for day in truth:

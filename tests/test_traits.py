@@ -87,6 +87,23 @@ def test_neighbour_graph_is_symmetric_and_respects_local_scale():
     assert labels[2000] != labels[0]  # and is not joined to the sheet 0.15 m away
 
 
+@pytest.mark.cuda
+def test_cuda_graph_kernels_match_scipy():
+    rng = np.random.default_rng(4)
+    pts = sheet(rng, 3000)
+    graph = neighbour_graph(pts, 10, 2.0, 0.05, device="cuda")
+    sources = np.array([500, 700])
+    g = geodesic_distance(graph, sources)
+    ref = dijkstra(scipy_graph(graph), directed=True, indices=sources).min(axis=0)
+    np.testing.assert_array_equal(np.isinf(g), np.isinf(ref))
+    np.testing.assert_allclose(g[np.isfinite(g)], ref[np.isfinite(ref)], rtol=1e-12, atol=1e-15)
+    labels = components(graph)
+    src, dst = graph.edges()
+    n_ref, ref_labels = connected_components(csr_matrix((np.ones(len(src)), (src, dst)), shape=(len(pts),) * 2),
+                                             directed=False)
+    assert len(np.unique(np.c_[labels, ref_labels], axis=0)) == n_ref == len(np.unique(labels))
+
+
 @pytest.mark.parametrize("n", [30, 200])
 def test_level_curve_length_of_an_arc_and_a_fold(n):
     rng = np.random.default_rng(n)

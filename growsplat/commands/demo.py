@@ -68,13 +68,14 @@ def ensure_plant(folder: Path, size: DemoSize, device) -> Path:
                     progress=True)  # fmt: skip
 
 
-def compare_with_truth(plant: Path, records) -> None:
-    """Print each registered pair's error and each day's leaf count and leaf area against the
-    generator's ground truth."""
+def compare_with_truth(plant: Path, run_dir: Path, records) -> None:
+    """Print each registered pair's error, each growth field's end-point error and each day's leaf
+    count and leaf area against the generator's ground truth."""
     import numpy as np
 
-    from growsplat.geometry import invert_transform, transform_error
-    from growsplat.synthetic.dataset import read_ground_truth
+    from growsplat.deform import DeformationField
+    from growsplat.geometry import invert_transform, transform_error, transform_points
+    from growsplat.synthetic.dataset import read_flow, read_ground_truth
 
     truth = {d.date: d for d in read_ground_truth(plant)}
     print("\nregistration vs the synthetic ground truth:")
@@ -86,6 +87,20 @@ def compare_with_truth(plant: Path, records) -> None:
         height = truth[r.date].plant_height_m
         print(f"  {r.date} -> {r.registered_to}: rotation {rot_deg:.2f} deg, translation {trans_m * 1e3:.2f} mm "
               f"({100 * trans_m / height:.2f}% of the plant height)")  # fmt: skip
+    print("\ngrowth vs the synthetic ground truth (the older day's material points carried to the newer):")
+    by_date, dates = {r.date: r for r in records}, [r.date for r in records]
+    for r in records:
+        # The generator's flow runs between consecutive captures only.
+        if not r.growth_ok or dates.index(r.date) - dates.index(r.growth_from) != 1:
+            continue
+        points, moved, _ = read_flow(truth[r.date].flow_from_previous_path)
+        start = transform_points(np.asarray(by_date[r.growth_from].T_W_k), points.astype(np.float64))
+        goal = transform_points(np.asarray(r.T_W_k), moved.astype(np.float64))
+        field = DeformationField.load(run_dir / r.date / "deformation.npz")
+        grown, rigid = (float(np.linalg.norm(p - goal, axis=1).mean()) for p in (field.apply(start), start))
+        height = truth[r.date].plant_height_m
+        print(f"  {r.growth_from} -> {r.date}: mean end-point error {grown * 1e3:.2f} mm "
+              f"({100 * grown / height:.2f}% of the plant height; the rigid pose alone {rigid * 1e3:.2f} mm)")
     print("\ntraits vs the synthetic ground truth:")
     for r in records:
         if r.leaf_count is not None:
@@ -115,7 +130,7 @@ def run(args) -> int:
         return 1
     code, records = execute(plant, args.out / "run", config, args)
     if records:
-        compare_with_truth(plant, records)
+        compare_with_truth(plant, args.out / "run", records)
         print(f"\nlook at: {args.out / 'run' / 'growth.mp4'} (the plant growing), "
               f"{args.out / 'run' / 'metrics.png'}, {args.out / 'run' / 'traits.png'}, "
               f"{args.out / 'run' / '<date>' / 'orbit.mp4'}, "

@@ -8,6 +8,8 @@ Layout (the dataset format of growsplat.data, plus ground truth)::
     OUT/<YYYY-MM-DD>/points.ply                          noisy plant surface samples, rig frame
     OUT/ground_truth/<YYYY-MM-DD>_mesh.ply               the day's mesh in the plant frame P
     OUT/ground_truth/<YYYY-MM-DD>_organs.ply             points.ply's points with their organ ids
+    OUT/ground_truth/<OLDER>_<NEWER>_flow.npz            material points of one day and where they are
+                                                         on the next capture day (rig frames)
     OUT/ground_truth.json                                per-day T_rig_plant, height, leaf area, leaves,
                                                          stem, internodes and per-leaf traits
 
@@ -27,19 +29,22 @@ import torch
 
 from growsplat.cloud import Cloud
 from growsplat.data import is_date
-from growsplat.io.atomic import write_json
+from growsplat.geometry import transform_points
+from growsplat.io.atomic import atomic_path, write_json
 from growsplat.io.cloud_io import write_labelled_cloud_ply
 from growsplat.io.halcon import write_halcon_rig
 from growsplat.synthetic.cameras import make_rig
 from growsplat.organs import UNASSIGNED
 from growsplat.synthetic.mesh import sample_surface_with_faces, write_mesh_ply, write_points_ply
 from growsplat.synthetic.plant import (
+    STREAM_FLOW,
     STREAM_POINTS,
     GrowthParams,
     capture_ages_days,
     capture_dates,
     leaf_area_m2,
     leaf_count,
+    material_flow,
     organ_truth,
     placement,
     plant_height_m,
@@ -77,6 +82,8 @@ class GroundTruthDay:
 
     The organ-level fields (``stem``, ``leaves``, ``internode_lengths_m`` [m], ``organs_path``; see
     ``plant.organ_truth`` and growsplat.organs) are None for folders written before they existed.
+    ``flow_from_previous_path`` is the material flow from the previous capture to this one
+    (:func:`read_flow`); None on the first day and in folders written before it existed.
     """
 
     date: str
@@ -91,6 +98,7 @@ class GroundTruthDay:
     leaves: list[dict] | None = None
     internode_lengths_m: np.ndarray | None = None
     organs_path: Path | None = None
+    flow_from_previous_path: Path | None = None
 
 
 def day_point_cloud(
@@ -189,20 +197,30 @@ def generate(
         mesh_rel = f"ground_truth/{date}_mesh.ply"
         write_mesh_ply(out_dir / mesh_rel, mesh)
         truth = organ_truth(growth, day_index)
-        records.append(
-            {
-                "date": date,
-                "day_index": day_index,
-                "plant_age_days": float(ages[day_index]),
-                "T_rig_plant": T_rig_plant.tolist(),
-                "plant_height_m": plant_height_m(mesh),
-                "leaf_area_m2": leaf_area_m2(mesh),
-                "leaf_count": leaf_count(growth, day_index),
-                "mesh": mesh_rel,
-                **{key: truth[key] for key in ("total_leaf_area_m2", "stem", "internode_lengths_m", "leaves")},
-                "organs": organs_rel,
-            }
-        )
+        record = {
+            "date": date,
+            "day_index": day_index,
+            "plant_age_days": float(ages[day_index]),
+            "T_rig_plant": T_rig_plant.tolist(),
+            "plant_height_m": plant_height_m(mesh),
+            "leaf_area_m2": leaf_area_m2(mesh),
+            "leaf_count": leaf_count(growth, day_index),
+            "mesh": mesh_rel,
+            **{key: truth[key] for key in ("total_leaf_area_m2", "stem", "internode_lengths_m", "leaves")},
+            "organs": organs_rel,
+        }
+        if day_index > 0:
+            older = day_index - 1
+            flow_rng = stream_rng(growth, STREAM_FLOW, older)
+            flow = material_flow(growth, older, day_index, config.points_per_day, flow_rng)
+            record["flow_from_previous"] = f"ground_truth/{dates[older]}_{date}_flow.npz"
+            write_flow(
+                out_dir / record["flow_from_previous"],
+                transform_points(placement(growth, older), flow["points"]),
+                transform_points(T_rig_plant, flow["moved"]),
+                flow["organ"],
+            )
+        records.append(record)
     growth_json = {
         k: (v.isoformat() if isinstance(v, datetime.date) else v) for k, v in dataclasses.asdict(growth).items()
     }
@@ -241,6 +259,32 @@ def read_ground_truth(plant_folder: str | Path) -> list[GroundTruthDay]:
             leaves=optional(d, "leaves", list),
             internode_lengths_m=optional(d, "internode_lengths_m", lambda v: np.asarray(v, dtype=np.float64)),
             organs_path=optional(d, "organs", lambda rel: path.parent / rel),
+            flow_from_previous_path=optional(d, "flow_from_previous", lambda rel: path.parent / rel),
         )
         for d in data["days"]
     ]
+
+
+def write_flow(path: str | Path, points: np.ndarray, moved: np.ndarray, organ: np.ndarray) -> None:
+    """Atomically write a material flow file (docs/dataset.md): ``points`` (N, 3) [m] in the older
+    day's rig frame, ``moved`` (N, 3) [m] the same material points in the newer day's rig frame
+    (both stored float32) and ``organ`` (N,) int32 organ ids (growsplat.organs)."""
+    n = len(points)
+    if points.shape != (n, 3) or moved.shape != (n, 3) or organ.shape != (n,):
+        raise ValueError(
+            f"write_flow: points {points.shape} and moved {moved.shape} must be (N, 3), organ {organ.shape} (N,)"
+        )
+    # Through a file object: given a name, np.savez would write to that name plus ".npz" whenever
+    # it lacks the suffix, and the atomic rename would then miss the file.
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, points=points.astype(np.float32), moved=moved.astype(np.float32), organ=organ.astype(np.int32))
+
+
+def read_flow(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A material flow file (``GroundTruthDay.flow_from_previous_path``): points (N, 3) float32 [m,
+    older day's rig frame], moved (N, 3) float32 [m, newer day's rig frame], organ (N,) int32."""
+    with np.load(path) as data:
+        missing = {"points", "moved", "organ"} - set(data.files)
+        if missing:
+            raise ValueError(f"{path}: not a material flow file (no {', '.join(sorted(missing))})")
+        return data["points"], data["moved"], data["organ"]

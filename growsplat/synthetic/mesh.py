@@ -126,6 +126,22 @@ def sample_surface_with_faces(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`sample_surface` plus the (n,) int64 index into ``mesh.faces`` of each sample's face
     (the same random draws, so the same points for the same generator state)."""
+    picked, weights = sample_surface_barycentric(mesh, n, rng, plant_only)
+    points = barycentric_points(mesh, picked, weights)
+    return points, barycentric_colors(mesh, picked, weights), mesh.face_normals()[picked], picked
+
+
+def sample_surface_barycentric(
+    mesh: Mesh, n: int, rng: np.random.Generator, plant_only: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """The random draws of :func:`sample_surface`: ``n`` samples uniform over the surface as faces
+    and barycentric weights, without evaluating them (the same generator state gives the same
+    samples as :func:`sample_surface`).
+
+    Returns face_ids (n,) int64 into ``mesh.faces`` (area-weighted; plant faces only unless
+    ``plant_only`` is False) and weights (n, 3) float64 over each face's corners (v0, v1, v2),
+    non-negative and summing to 1; :func:`barycentric_points` turns them into points.
+    """
     keep = mesh.plant_faces if plant_only else np.ones(len(mesh.faces), dtype=bool)
     face_ids = np.flatnonzero(keep)
     areas = mesh.face_areas()[face_ids]
@@ -136,10 +152,19 @@ def sample_surface_with_faces(
     picked = face_ids[np.minimum(np.searchsorted(cumulative, rng.random(n), side="right"), len(face_ids) - 1)]
     r1, r2 = np.sqrt(rng.random(n)), rng.random(n)
     weights = np.stack([1.0 - r1, r1 * (1.0 - r2), r1 * r2], axis=1)
-    corners = mesh.faces[picked]
-    points = np.einsum("nk,nkd->nd", weights, mesh.vertices[corners])
-    colors = np.einsum("nk,nkd->nd", weights, mesh.colors[corners].astype(np.float64)).astype(np.float32)
-    return points, colors, mesh.face_normals()[picked], picked
+    return picked, weights
+
+
+def barycentric_points(mesh: Mesh, face_ids: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """(n, 3) float64 points [m, mesh frame] at barycentric ``weights`` (n, 3) over the corners
+    (v0, v1, v2) of the faces ``face_ids`` (n,)."""
+    return np.einsum("nk,nkd->nd", weights, mesh.vertices[mesh.faces[face_ids]])
+
+
+def barycentric_colors(mesh: Mesh, face_ids: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """(n, 3) float32 vertex colours interpolated like :func:`barycentric_points` (in float64)."""
+    corners = mesh.colors[mesh.faces[face_ids]].astype(np.float64)
+    return np.einsum("nk,nkd->nd", weights, corners).astype(np.float32)
 
 
 def _to_uint8(colors: np.ndarray) -> np.ndarray:

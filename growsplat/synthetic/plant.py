@@ -18,7 +18,10 @@ so structure persists: leaf k on one day is the same leaf, larger and a little m
 width, orientation and insertion) on the same geometry the mesh is built from.
 
 Every random choice comes from ``numpy.random.SeedSequence`` streams of ``GrowthParams.seed``:
-one for the plant's structure, one for the capture schedule and one per day for the placement.
+one for the plant's structure, one for the capture schedule and one per day for the placement
+(the dataset adds one per day for its point cloud and one per pair of days for the material flow).
+
+``material_flow`` follows material points of the plant surface from one capture to a later one.
 """
 
 from __future__ import annotations
@@ -32,15 +35,20 @@ from growsplat.geometry import make_transform, rot_z, rotvec_to_rotmat
 from growsplat.organs import leaf_organ_id
 from growsplat.synthetic.mesh import (
     PART_LEAF,
+    PART_NAMES,
     PART_PETIOLE,
     PART_POT,
     PART_SOIL,
     PART_STEM,
     Mesh,
+    barycentric_points,
     concatenate,
+    sample_surface_barycentric,
 )
 
 STREAM_STRUCTURE, STREAM_SCHEDULE, STREAM_PLACEMENT, STREAM_POINTS = 0, 1, 2, 3
+# Its own stream, so that adding the flow's draws changed nothing else a seed gives.
+STREAM_FLOW = 4
 
 
 @dataclass(frozen=True)
@@ -471,6 +479,71 @@ def organ_truth(params: GrowthParams, day_index: int) -> dict:
     if day_index < 0:
         raise ValueError(f"organ_truth: day_index must be >= 0, got {day_index}")
     return _Plant(params, capture_ages_days(params, day_index + 1)[-1]).organ_truth()
+
+
+def material_flow(
+    params: GrowthParams, older_day_index: int, newer_day_index: int, n: int, rng: np.random.Generator
+) -> dict[str, np.ndarray]:
+    """Ground-truth motion of ``n`` material points of the plant from capture ``older_day_index`` to
+    capture ``newer_day_index`` >= ``older_day_index`` (0-based), both in the plant frame P [m].
+
+    A material point is a piece of tissue named by its organ and its material coordinates, which
+    are the organ's parametric coordinates: the stem's by the fraction of its height and the angle
+    around its axis, a petiole's by the fraction along its axis and the angle around it, a blade's
+    by (s, w) (s in 0..1 along the midrib, w in -1..1 across it; the blade's colours are a function
+    of them). Each organ is meshed over these coordinates with the same topology on every day, so a
+    material point is a face of an organ with barycentric weights, and the same weights on the same
+    face of that organ on the newer day's mesh are the same material. Faces are matched by their
+    organ part (``face_part``, ``face_leaf``) and their order within it.
+
+    A known simplification of the generator follows: the stem stretches uniformly with its height
+    (a material point at half the height stays at half the height), while a leaf's insertion stops
+    rising ``internode_days`` after the leaf emerged, so the stem's material slides up past the
+    insertions of grown leaves (in a real plant a grown internode stays with its nodes).
+
+    Returns ``points`` (n, 3) float64 [m, P]: samples uniform over the area of the older day's plant
+    (stem, petioles and blades; not the pot or the soil), drawn from ``rng`` as by
+    :func:`growsplat.synthetic.mesh.sample_surface_barycentric`; ``moved`` (n, 3) float64 [m, P]:
+    the same material points on the newer day (not area-uniform there: they follow the growth);
+    ``organ`` (n,) int32: the organ id of each point (``Mesh.face_organ``, growsplat.organs).
+    """
+    if not 0 <= older_day_index <= newer_day_index:
+        raise ValueError(
+            f"material_flow: need 0 <= older_day_index <= newer_day_index, got {older_day_index} and {newer_day_index}"
+        )
+    older, newer = plant_mesh(params, older_day_index), plant_mesh(params, newer_day_index)
+    faces, weights = sample_surface_barycentric(older, n, rng, plant_only=True)
+    return {
+        "points": barycentric_points(older, faces, weights),
+        "moved": barycentric_points(newer, _same_material_faces(older, newer)[faces], weights),
+        "organ": older.face_organ()[faces],
+    }
+
+
+def _same_material_faces(older: Mesh, newer: Mesh) -> np.ndarray:
+    """(F_older,) int64: for each face of ``older``, the index of the face of ``newer`` over the same
+    material coordinates (the same rank among the faces of the same part and leaf)."""
+    stride = 2 + int(max(older.face_leaf.max(initial=-1), newer.face_leaf.max(initial=-1)))
+    key_old, key_new = (m.face_part.astype(np.int64) * stride + m.face_leaf + 1 for m in (older, newer))
+    order_old, order_new = np.argsort(key_old, kind="stable"), np.argsort(key_new, kind="stable")
+    sorted_old, sorted_new = key_old[order_old], key_new[order_new]
+    groups, count_old = np.unique(sorted_old, return_counts=True)
+    first_new = np.searchsorted(sorted_new, groups, side="left")
+    count_new = np.searchsorted(sorted_new, groups, side="right") - first_new
+    mismatched = np.flatnonzero(count_old != count_new)
+    if len(mismatched):
+        g = mismatched[0]
+        part, leaf = divmod(int(groups[g]), stride)
+        owner = f"leaf {leaf - 1}" if leaf > 0 else "the plant"
+        raise ValueError(
+            f"material_flow: {owner} has {count_old[g]} {PART_NAMES[part]} faces on the older day and "
+            f"{count_new[g]} on the newer one; an organ must keep its mesh topology from day to day"
+        )
+    # Rank of each (sorted) older face within its group, then the face of that rank in the newer group.
+    rank = np.arange(len(sorted_old)) - np.repeat(np.searchsorted(sorted_old, groups, side="left"), count_old)
+    matched = np.empty(len(older.faces), dtype=np.int64)
+    matched[order_old] = order_new[np.repeat(first_new, count_old) + rank]
+    return matched
 
 
 def leaf_count(params: GrowthParams, day_index: int) -> int:
