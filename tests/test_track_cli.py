@@ -150,6 +150,8 @@ def bad_inputs(plant, tmp_path):
     write_points(tmp_path / "few.xyz", plant["source"].points[:10])
     (tmp_path / "bad_query.xyz").write_text("0.01 0.02 0.03\n# a comment\n\n0.01 0.02\n")
     (tmp_path / "word_query.xyz").write_text("0.01 0.02 zero\n")
+    # The newer capture in millimetres beside the older in metres.
+    write_points(tmp_path / "target_mm.xyz", read_cloud(f["target"]).points * 1000.0)
     return {
         "empty file": ([tmp_path / "empty.xyz", f["target"]], [], "empty.xyz: holds no points"),
         "missing file": ([tmp_path / "nope.ply", f["target"]], [], "nope.ply: no such file"),
@@ -162,11 +164,12 @@ def bad_inputs(plant, tmp_path):
         "days zero": ([f["source"], f["target"]], ["--days", "0"], "--days must be a positive"),
         "beta negative": ([f["source"], f["target"]], ["--beta=-1e-4"], "--beta must be a positive"),
         "up zero": ([f["source"], f["target"]], ["--up", "0", "0", "0"], "--up must be a non-zero"),
+        "units differ": ([f["source"], tmp_path / "target_mm.xyz"], ["--unit", "mm"], "the same unit"),
     }
 
 
 CASES = ("empty file", "missing file", "too few points", "short query line", "bad query number", "missing query",
-         "days zero", "beta negative", "up zero")
+         "days zero", "beta negative", "up zero", "units differ")
 
 
 @pytest.mark.parametrize("case", CASES)

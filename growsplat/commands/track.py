@@ -15,6 +15,9 @@ from growsplat.commands.registration_options import add_registration_arguments, 
 from growsplat.commands.traits import MAX_PLANT_SIZE_M, UNIT_SCALE
 
 MIN_POINTS = 50  # what the registration and the growth solve need of each cloud
+# Consecutive captures of one plant differ in size by growth (real maize: 2.8x in 8 days); a larger
+# ratio is two units, or two plants.
+MAX_SIZE_RATIO = 10.0
 TRACK_JSON, SOURCE_MOVED, QUERY_MOVED, FIELD_FILE = ("track.json", "source_moved.ply", "query_moved.xyz",
                                                      "deformation.npz")
 UNITS_NOTE = ("transform (SOURCE -> TARGET, row-major) and the written source_moved.ply and query_moved.xyz are in "
@@ -102,6 +105,7 @@ def read_clouds(args):
     """SOURCE and TARGET as read, and scaled to metres; InputError for what the solve cannot take."""
     from growsplat.cloud import Cloud
     from growsplat.io.cloud_io import CloudFileError, read_cloud
+    from growsplat.register.coarse import coarse_size
 
     scale = UNIT_SCALE[args.unit]
     read, metres = [], []
@@ -120,6 +124,11 @@ def read_clouds(args):
             raise InputError(f"{path} spans {size / scale:.3g} {args.unit}, {hint}")
         read.append(cloud)
         metres.append(Cloud(points, cloud.colors))
+    sizes = [coarse_size(c) for c in metres]
+    if max(sizes) > MAX_SIZE_RATIO * min(sizes):
+        raise InputError(f"{args.source} spans {sizes[0] / scale:.3g} {args.unit} and {args.target} "
+                         f"{sizes[1] / scale:.3g} {args.unit}, {max(sizes) / min(sizes):.0f}x apart: give both "
+                         "captures of the plant in the same unit")
     return read, metres
 
 
