@@ -1,4 +1,4 @@
-"""The ``growsplat`` command line: one sub-command per verb, each in growsplat/commands/<verb>.py."""
+"""The ``growsplat`` command line: one sub-command per verb, each in growsplat/commands/<verb>.py (see MODULES)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,10 @@ import sys
 
 from growsplat import __version__
 
-COMMANDS = ("validate", "export", "synth", "render", "align", "track", "register", "traits", "reconstruct", "run",
-            "demo", "batch")
+COMMANDS = ("validate", "export", "import", "synth", "render", "align", "track", "register", "traits", "reconstruct",
+            "run", "demo", "batch")
+# A verb whose name is a Python keyword lives in another module of growsplat/commands.
+MODULES = {"import": "import_data"}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -20,7 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"growsplat {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
-        importlib.import_module(f"growsplat.commands.{name}").add_parser(subparsers)
+        importlib.import_module(f"growsplat.commands.{MODULES.get(name, name)}").add_parser(subparsers)
     return parser
 
 
