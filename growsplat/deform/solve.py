@@ -54,6 +54,11 @@ from growsplat.warp_runtime import init, warp_device
 wp = init()
 
 
+# The wide first stages find the coarse motion; every this-many-th point of each cloud per node
+# spacing of match radius serves them (the matching's cost grows with the points inside a radius).
+MATCH_STRIDE_PER_RADIUS = 1.0 / 2.5
+
+
 class DeformationError(ValueError):
     """Inputs the growth solve cannot work on (empty, no overlap); the message says which and why."""
 
@@ -243,7 +248,6 @@ def solve_growth(source: Cloud, target: Cloud, T: np.ndarray, days: float = 1.0,
 
     wd = warp_device(device)
     rest = as_points(src.points, device)
-    src_colors, tgt_colors = _colors(src, device), _colors(tgt, device)
     tgt_points = as_points(tgt.points, device)
     tgt_normals = as_points(tgt.normals, device)
     node_pos = as_points(graph.positions, device)
@@ -253,14 +257,21 @@ def solve_growth(source: Cloud, target: Cloud, T: np.ndarray, days: float = 1.0,
     color_scale = config.color_weight * spacing if use_color else 0.0
     for rigidity, radius_factor, iterations in config.stages:
         radius = radius_factor * spacing
+        stride = max(1, int(round(radius_factor * MATCH_STRIDE_PER_RADIUS)))
+        src_rows, tgt_rows = np.arange(0, len(src), stride), np.arange(0, len(tgt), stride)
+        some_src_colors = _colors(src.select(src_rows), device)
+        some_tgt_points = as_points(tgt.points[tgt_rows], device)
+        some_tgt_colors = _colors(tgt.select(tgt_rows), device)
         for _ in range(iterations):
             moved = deform(graph, state, skin, rest, device)
-            forward = _matches(tgt_points, tgt_colors, moved, src_colors, radius, color_scale, device)
-            backward = _matches(moved, src_colors, tgt_points, tgt_colors, radius, color_scale, device)
-            fwd_rows = np.flatnonzero(forward >= 0)
-            bwd_rows = np.flatnonzero(backward >= 0)
-            pair_source = np.concatenate([fwd_rows, backward[bwd_rows]]).astype(np.int32)
-            pair_target = np.concatenate([forward[fwd_rows], bwd_rows]).astype(np.int32)
+            some_moved = as_points(moved.numpy()[src_rows], device)
+            forward = _matches(some_tgt_points, some_tgt_colors, some_moved, some_src_colors, radius, color_scale,
+                               device)
+            backward = _matches(some_moved, some_src_colors, some_tgt_points, some_tgt_colors, radius, color_scale,
+                                device)
+            fwd_rows, bwd_rows = np.flatnonzero(forward >= 0), np.flatnonzero(backward >= 0)
+            pair_source = np.concatenate([src_rows[fwd_rows], src_rows[backward[bwd_rows]]]).astype(np.int32)
+            pair_target = np.concatenate([tgt_rows[forward[fwd_rows]], tgt_rows[bwd_rows]]).astype(np.int32)
             if len(pair_source) == 0:
                 break
             JTJ = wp.zeros((n_params, n_params), dtype=wp.float64, device=wd)
