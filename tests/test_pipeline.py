@@ -118,7 +118,7 @@ def test_registration_and_world_frame_against_ground_truth(plant, finished):
 def test_growth_fields_follow_the_generators_material_flow(plant, finished):
     """Each day's deformation field (from the day before, in W) carries the older day's material
     points towards where the generator grew them: measured on these trained clouds, mean end-point
-    error 0.14 and 0.11 x the rigid-only error (1.07 % and 1.34 % of the height); the bound is the
+    error 0.14 and 0.11 x the rigid-only error (1.08 % and 1.32 % of the height); the bound is the
     issue's target 0.3."""
     from growsplat.deform import DeformationField
     from growsplat.synthetic.dataset import read_flow
