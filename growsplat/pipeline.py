@@ -517,12 +517,15 @@ def run(plant_dir: Path, out: Path, config: RunConfig = RunConfig(), device=None
     """
     from tqdm.auto import tqdm
 
+    from growsplat.recon.config import profile_note
     from growsplat.recon.trainer import ReconstructionDiverged
     from growsplat.viz import open_logger
 
     plant = load_plant(plant_dir, strict=False)
     out = prepare_output(out)
     device = torch.device(device) if device is not None else default_device()
+    if note := profile_note(config.recon, device.type):
+        tqdm.write(note, file=sys.stderr)
     records = [DayRecord(d.date, skipped_views=[f"{c}: {why}" for c, why in d.skipped]) for d in plant.days]
     for day in plant.days:
         for _, why in day.skipped:

@@ -158,3 +158,22 @@ def test_training_on_cuda_reaches_the_cpu_thresholds(views):
     after = evaluate(result.splats, test_views, result.background).mean()
     assert result.splats.device.type == "cuda" and result.metrics["gaussians"] == 2315
     assert after["psnr_masked"] > 16.0 and after["psnr_full"] > 27.0 and after["ssim_masked"] > 0.75, after
+
+
+def test_cpu_profile_sets_the_steps_and_says_so(plant_dir, tmp_path, capsys, monkeypatch):
+    import growsplat.recon.config as recon_config
+
+    # The profile's step counts are read where they are resolved: a tiny CPU profile keeps this fast.
+    monkeypatch.setitem(recon_config.STEPS_BY_DEVICE, "cpu", 12)
+    assert recon_config.for_device(ReconConfig(), "cuda").iterations == recon_config.STEPS_BY_DEVICE["cuda"]
+    assert recon_config.for_device(ReconConfig(iterations=5), "cpu").iterations == 5
+    assert recon_config.profile_note(ReconConfig(iterations=5), "cpu") is None
+    assert recon_config.profile_note(ReconConfig(), "cuda") is None
+    day_dir = next(p for p in plant_dir.iterdir() if p.name[:2] == "20")
+    assert main(["reconstruct", str(day_dir), "--out", str(tmp_path / "out"), "--cap-max", "1500", "--quiet",
+                 "--device", "cpu"]) == 0  # fmt: skip
+    assert json.loads((tmp_path / "out" / "metrics.json").read_text())["iterations"] == 12
+    err = capsys.readouterr().err
+    assert "training on the CPU: 12 steps per day" in err and "--iterations N changes it" in err
+    assert _reconstruct(day_dir, tmp_path / "explicit") == 0
+    assert "training on the CPU" not in capsys.readouterr().err

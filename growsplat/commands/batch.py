@@ -47,6 +47,7 @@ def add_parser(subparsers) -> None:
 def run(args) -> int:
     from growsplat.batch import ManifestError, connect, exit_code, format_summary, load_manifest, run_batch
     from growsplat.pipeline import OutputError
+    from growsplat.recon.config import profile_note
 
     if args.rerun:
         print("growsplat batch: --rerun is not available for a batch (each plant runs on another worker); "
@@ -71,6 +72,8 @@ def run(args) -> int:
         names = ", ".join(sorted(str(w.get("name")) for w in workers.values()))
         print(f"Dask scheduler {client.scheduler.address}, {len(workers)} workers ({names})")
         print(f"dashboard: {client.dashboard_link}", flush=True)
+        if note := profile_note(config.recon, device or "cuda"):
+            print(note, flush=True)
         summary = run_batch(manifest, args.out, client, config, device,
                             report=None if args.quiet else lambda line: print(line, flush=True))  # fmt: skip
     except OutputError as e:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from growsplat.recon.config import STEPS_BY_DEVICE, profile_note
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
@@ -23,7 +25,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", type=Path, required=True, help="output folder for splats.ply and metrics.json")
     p.add_argument("--holdout", default="", help="comma-separated cameras left out of training and scored, "
                    "e.g. cam_03,cam_11")  # fmt: skip
-    p.add_argument("--iterations", type=int, default=None, help="training steps (default: ReconConfig's 7000)")
+    p.add_argument("--iterations", type=int, default=None, help="training steps (default: the device's profile, "
+                   + ", ".join(f"{n} on {kind}" for kind, n in STEPS_BY_DEVICE.items()) + ")")  # fmt: skip
     p.add_argument("--cap-max", type=int, default=None, help="largest number of Gaussians (default: one per plant pixel of the training views, 1000 to 300000)")
     p.add_argument("--seed", type=int, default=0, help="random seed (runs are deterministic per seed on CPU)")
     p.add_argument("--scale", type=float, default=1.0, help="image scale factor, e.g. 0.5 trains on half-size images")
@@ -92,6 +95,8 @@ def run(args) -> int:
     else:
         init, init_source = None, "visual_hull"
         print(f"reconstruct: {day.folder} has no points.ply; initialising from the masks' visual hull", file=sys.stderr)
+    if note := profile_note(config, device.type, "--iterations N"):
+        print(f"reconstruct: {note}", file=sys.stderr)
     try:
         result = train(train_views, init, config, device, progress=not args.quiet)
     except (ReconstructionDiverged, InitError, ValueError) as error:

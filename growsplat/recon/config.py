@@ -15,7 +15,8 @@ from dataclasses import dataclass, replace
 class ReconConfig:
     """Per-day reconstruction settings (units in the names; learning rates are Adam step sizes)."""
 
-    iterations: int = 7000
+    # Training steps; None: the device's profile (STEPS_BY_DEVICE, resolved by for_device).
+    iterations: int | None = None
     seed: int = 0
 
     # MCMC densification (gsplat MCMCStrategy defaults, except the cap). cap_max: the most Gaussians;
@@ -83,8 +84,8 @@ class ReconConfig:
     log_images_every: int = 500
 
     def __post_init__(self):
-        if self.iterations < 1:
-            raise ValueError(f"iterations must be >= 1, got {self.iterations}")
+        if self.iterations is not None and self.iterations < 1:
+            raise ValueError(f"iterations must be >= 1 (or null: the device's profile), got {self.iterations}")
         if self.cap_max is not None and self.cap_max < 1:
             raise ValueError(f"cap_max must be >= 1 (or null: from the mask pixels), got {self.cap_max}")
         if not 1 <= self.cap_min <= self.cap_limit:
@@ -95,6 +96,30 @@ class ReconConfig:
             raise ValueError(f"max_relocation_ratio must be >= 1, got {self.max_relocation_ratio}")
         if self.sync_every < 1:
             raise ValueError(f"sync_every must be >= 1, got {self.sync_every}")
+
+
+# Training steps per device kind when ``ReconConfig.iterations`` is None. The GPU's are
+# splatfacto's 7000. A CPU step costs ~50-100x a GPU step, and on synthetic days at 96 x 80 and
+# 320 x 256 px the held-out masked PSNR does not rise past 1000 steps while the training views'
+# still does; 2000 gives MCMC 15 relocations and the registration figures on trained clouds were
+# measured at 1500 (BENCHMARKS.md, "CPU profile").
+STEPS_BY_DEVICE = {"cuda": 7000, "cpu": 2000}
+
+
+def for_device(config: ReconConfig, device_type: str) -> ReconConfig:
+    """``config`` with its training steps resolved for a ``cpu`` or ``cuda`` device."""
+    if config.iterations is not None:
+        return config
+    return replace(config, iterations=STEPS_BY_DEVICE[device_type])
+
+
+def profile_note(config: ReconConfig, device_type: str, option: str = "--set recon.iterations=N") -> str | None:
+    """The line a command prints when the CPU profile sets the training steps (None otherwise);
+    ``option`` is how that command's user changes them."""
+    if config.iterations is not None or device_type != "cpu":
+        return None
+    return (f"training on the CPU: {STEPS_BY_DEVICE['cpu']} steps per day (the GPU profile's "
+            f"{STEPS_BY_DEVICE['cuda']}); {option} changes it")
 
 
 def with_cap(config: ReconConfig, masked_pixels: int) -> ReconConfig:

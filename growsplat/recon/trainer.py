@@ -24,7 +24,7 @@ import torch
 from growsplat.cloud import Cloud
 from growsplat.data import View, masked_pixels
 from growsplat.raster import rasterize
-from growsplat.recon.config import ReconConfig, with_cap
+from growsplat.recon.config import ReconConfig, for_device, with_cap
 from growsplat.recon.evaluate import composite_reference, psnr, view_scores
 from growsplat.recon.init import estimate_background, initial_points, scene_extent, splats_from_points
 from growsplat.recon.lighting import LightingFactors
@@ -99,8 +99,8 @@ def train(
     Deterministic for ``config.seed`` on CPU. Raises ReconstructionDiverged on a NaN/inf loss.
     """
     _check_views(views)
-    config = with_cap(config, masked_pixels(views))
     device = torch.device(device)
+    config = with_cap(for_device(config, device.type), masked_pixels(views))
     start = time.perf_counter()
     generator = torch.Generator().manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
