@@ -29,8 +29,8 @@ NODE_PARAMS = wp.constant(7)
 ROW = 28  # K_NODES * NODE_PARAMS
 
 vec28d = wp.types.vector(length=ROW, dtype=wp.float64)
-vec4i = wp.types.vector(length=4, dtype=wp.int32)
-vec4d = wp.types.vector(length=4, dtype=wp.float64)
+vecKi = wp.types.vector(length=K_NODES, dtype=wp.int32)
+vecKd = wp.types.vector(length=K_NODES, dtype=wp.float64)
 
 
 @wp.kernel
@@ -54,8 +54,8 @@ def skin_kernel(
     i = wp.tid()
     p = points[i]
     o = owner[i]
-    best = vec4i(o, o, o, o)
-    best_d2 = vec4d(wp.float64(1.0e300), wp.float64(1.0e300), wp.float64(1.0e300), wp.float64(1.0e300))
+    best = vecKi(o)
+    best_d2 = vecKd(wp.float64(1.0e300))
     count = int(0)
     for e in range(node_offsets[o] - 1, node_offsets[o + 1]):
         j = o
@@ -63,8 +63,8 @@ def skin_kernel(
             j = node_neighbours[e]
         d2 = wp.length_sq(p - node_pos[j])
         # Insertion into the ascending list of the K best so far.
-        if count < 4 or d2 < best_d2[3]:
-            slot = wp.min(count, 3)
+        if count < K_NODES or d2 < best_d2[K_NODES - 1]:
+            slot = wp.min(count, K_NODES - 1)
             best[slot] = j
             best_d2[slot] = d2
             while slot > 0 and best_d2[slot] < best_d2[slot - 1]:
@@ -75,15 +75,15 @@ def skin_kernel(
                 best[slot] = tmp_j
                 best_d2[slot] = tmp_d
                 slot -= 1
-            count = wp.min(count + 1, 4)
+            count = wp.min(count + 1, K_NODES)
     total = wp.float64(0.0)
-    weights = vec4d()
+    weights = vecKd()
     # Weights relative to the nearest node, so that a far query still gets a normalisable sum.
-    for a in range(4):
+    for a in range(K_NODES):
         if a < count:
             weights[a] = wp.exp(-(best_d2[a] - best_d2[0]) / (wp.float64(2.0) * sigma * sigma))
             total += weights[a]
-    for a in range(4):
+    for a in range(K_NODES):
         out_nodes[i, a] = best[a]
         out_weights[i, a] = weights[a] / total
 
@@ -109,7 +109,7 @@ def deform_kernel(
     i = wp.tid()
     p = points[i]
     moved = wp.vec3d()
-    for a in range(4):
+    for a in range(K_NODES):
         j = skin_nodes[i, a]
         w = skin_weights[i, a]
         moved += w * (node_offset(p, node_pos[j], rotations[j], log_scales[j]) + node_pos[j] + translations[j])
@@ -153,7 +153,7 @@ def add_row(
     JTJ: wp.array2d(dtype=wp.float64),
     JTr: wp.array(dtype=wp.float64),
     J: vec28d,
-    nodes: vec4i,
+    nodes: vecKi,
     r: wp.float64,
     w: wp.float64,
 ):
@@ -172,8 +172,8 @@ def add_row(
 @wp.func
 def point_row(
     rest: wp.vec3d,
-    nodes: vec4i,
-    weights: vec4d,
+    nodes: vecKi,
+    weights: vecKd,
     node_pos: wp.array(dtype=wp.vec3d),
     rotations: wp.array(dtype=wp.mat33d),
     log_scales: wp.array(dtype=wp.float64),
@@ -181,7 +181,7 @@ def point_row(
 ) -> vec28d:
     """Jacobian of e . D(rest) over the point's K nodes (module doc)."""
     J = vec28d()
-    for a in range(4):
+    for a in range(K_NODES):
         w = weights[a]
         if w > wp.float64(0.0):
             j = nodes[a]
@@ -230,8 +230,11 @@ def data_terms_kernel(
     d = moved[i] - target[j]
     s = wp.length(d) / robust_scale
     rho = wp.float64(1.0) / ((wp.float64(1.0) + s * s) * (wp.float64(1.0) + s * s))
-    nodes = vec4i(skin_nodes[i, 0], skin_nodes[i, 1], skin_nodes[i, 2], skin_nodes[i, 3])
-    weights = vec4d(skin_weights[i, 0], skin_weights[i, 1], skin_weights[i, 2], skin_weights[i, 3])
+    nodes = vecKi()
+    weights = vecKd()
+    for a in range(K_NODES):
+        nodes[a] = skin_nodes[i, a]
+        weights[a] = skin_weights[i, a]
     n = target_normals[j]
     J = point_row(rest[i], nodes, weights, node_pos, rotations, log_scales, n)
     add_row(JTJ, JTr, J, nodes, wp.dot(n, d), plane_weight * rho)
@@ -269,7 +272,7 @@ def edge_terms_kernel(
     k = edge_to[e_id]
     v = node_offset(node_pos[k], node_pos[j], rotations[j], log_scales[j])
     res = v + node_pos[j] + translations[j] - node_pos[k] - translations[k]
-    nodes = vec4i(j, k, k, k)
+    nodes = vecKi(j, k, k, k)
     for axis in range(3):
         e = wp.vec3d()
         e[axis] = wp.float64(1.0)
@@ -306,7 +309,7 @@ def node_terms_kernel(
     and the growth bound bound_weight (|t_j| - bound)^2 where |t_j| > bound [m] (d^T d <= beta
     with bound = sqrt(beta), as a penalty that is zero inside the bound)."""
     j = wp.tid()
-    nodes = vec4i(j, j, j, j)
+    nodes = vecKi(j, j, j, j)
     J = vec28d()
     J[6] = wp.float64(1.0)
     add_row(JTJ, JTr, J, nodes, log_scales[j], scale_prior)

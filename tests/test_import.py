@@ -316,18 +316,32 @@ def test_binary_model_reads_as_its_text_twin(tmp_path):
         read_model(images_bin.parent)
 
 
+def _points3d_reference(path):
+    """points3D.bin parsed as COLMAP's WritePoints3DBinary lays it out: uint64 count, then per point
+    uint64 id, 3 float64 xyz, 3 uint8 rgb, float64 error, uint64 track length L, L x 2 int32."""
+    raw = path.read_bytes()
+    (count,) = struct.unpack_from("<Q", raw, 0)
+    offset, xyz, rgb = 8, [], []
+    for _ in range(count):
+        fields = struct.unpack_from("<Q3d3BdQ", raw, offset)
+        xyz.append(fields[1:4])
+        rgb.append(fields[4:7])
+        offset += struct.calcsize("<Q3d3BdQ") + 8 * fields[8]
+    assert offset == len(raw)
+    return np.array(xyz), np.array(rgb) / 255.0
+
+
 def test_binary_readers_on_the_fern_model(shared_data):
     sparse = shared_data / "llff_fern" / "sparse" / "0"
     if not (sparse / "cameras.bin").is_file():
         pytest.skip(f"{sparse}/cameras.bin not found")
-    from growsplat.recon.llff import read_points3d_bin as llff_points
-
     (camera,) = read_cameras_bin(sparse / "cameras.bin").values()
     assert (camera.model, camera.width, camera.height) == ("SIMPLE_RADIAL", 4032, 3024)
     assert camera.params[:3] == pytest.approx((3260.5, 2016.0, 1512.0), abs=0.1)
-    points, reference = read_points3d_bin(sparse / "points3D.bin"), llff_points(sparse / "points3D.bin")
+    points = read_points3d_bin(sparse / "points3D.bin")
+    xyz, rgb = _points3d_reference(sparse / "points3D.bin")
     assert len(points) > 1000
-    assert np.array_equal(points.points, reference.points) and np.array_equal(points.colors, reference.colors)
+    assert np.array_equal(points.points, xyz) and np.array_equal(points.colors, rgb)
 
 
 # ------------------------------------------------------------------------------------- bad input

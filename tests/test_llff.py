@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from growsplat.recon.llff import LLFFError, load_llff, read_points3d_bin
+from growsplat.io.colmap import ColmapError, read_points3d_bin
+from growsplat.recon.llff import load_llff
 
 
 @pytest.fixture
@@ -48,7 +49,7 @@ def test_points3d_reader_rejects_truncated_files(tmp_path, shared_data):
     raw = (shared_data / "llff_fern" / "sparse" / "0" / "points3D.bin").read_bytes()
     bad = tmp_path / "points3D.bin"
     bad.write_bytes(raw[: len(raw) // 2])
-    with pytest.raises(LLFFError, match="points3D.bin"):
+    with pytest.raises(ColmapError, match="points3D.bin: truncated"):
         read_points3d_bin(bad)
 
 

@@ -43,7 +43,6 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from growsplat.cloud import Cloud  # noqa: E402
 from growsplat.deform import DeformConfig, solve_growth  # noqa: E402
 from growsplat.geometry import invert_transform, transform_points  # noqa: E402
 from growsplat.io.cloud_io import read_cloud, read_labelled_cloud_ply  # noqa: E402

@@ -16,7 +16,6 @@ median SfM point moves to the origin and the median camera distance from it beco
 
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,13 +25,14 @@ from growsplat.camera import PinholeCamera
 from growsplat.cloud import Cloud
 from growsplat.data import View
 from growsplat.geometry import invert_transform
+from growsplat.io.colmap import read_points3d_bin
 from growsplat.io.images import read_image
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".JPG", ".PNG")
 
 
 class LLFFError(ValueError):
-    """An LLFF folder or COLMAP file cannot be read as expected; the message names the file."""
+    """An LLFF folder cannot be read as expected; the message names the file."""
 
 
 @dataclass(frozen=True)
@@ -60,34 +60,6 @@ def read_poses_bounds(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     c2w[:, :3, 2] = -m[:, :, 2]
     c2w[:, :3, 3] = m[:, :, 3]
     return c2w, m[:, :, 4], data[:, 15:17]
-
-
-def read_points3d_bin(path: Path) -> Cloud:
-    """COLMAP ``points3D.bin``: positions (scene units) and colours (0..1) of the SfM points.
-
-    Layout (COLMAP ``WritePoints3DBinary``): uint64 count, then per point uint64 id, 3 float64 xyz,
-    3 uint8 rgb, float64 error, uint64 track length L, L x (int32 image id, int32 point2D index).
-    """
-    path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as e:
-        raise LLFFError(f"{path}: cannot read COLMAP points ({e})") from e
-    head = struct.Struct("<Q3d3BdQ")
-    try:
-        (count,) = struct.unpack_from("<Q", raw, 0)
-        offset = 8
-        xyz = np.empty((count, 3))
-        rgb = np.empty((count, 3), dtype=np.uint8)
-        for i in range(count):
-            fields = head.unpack_from(raw, offset)
-            xyz[i], rgb[i] = fields[1:4], fields[4:7]
-            offset += head.size + 8 * fields[8]
-    except struct.error as e:
-        raise LLFFError(f"{path}: truncated or not a COLMAP points3D.bin ({e})") from e
-    if offset != len(raw):
-        raise LLFFError(f"{path}: {len(raw) - offset} trailing bytes after {count} points; not a points3D.bin")
-    return Cloud(xyz, rgb.astype(np.float64) / 255.0)
 
 
 def llff_cameras(
