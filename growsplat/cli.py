@@ -9,7 +9,7 @@ import sys
 from growsplat import __version__
 
 COMMANDS = ("validate", "export", "import", "synth", "render", "align", "track", "register", "traits", "reconstruct",
-            "run", "demo", "batch")
+            "run", "interpolate", "demo", "batch")
 # A verb whose name is a Python keyword lives in another module of growsplat/commands.
 MODULES = {"import": "import_data"}
 

@@ -27,6 +27,10 @@ For every capture day k of a plant (rig calibration + images I_k, masks M_k, opt
    id when it is new (growsplat.traits.track), so a leaf keeps its id as it grows. A day whose
    cloud shows no plant records why; the next day tracks against the last good one.
 
+8. **Interpolation.** Between two registered days the older day's Gaussians follow d_k by the time
+   fraction, colours blending towards their partners on the newer day, new organs fading in
+   (growsplat.interp): the plant at uniform time steps in one daily growth video.
+
 Then the 4D sequence: all days in W in one growth video, per-day transforms, a summary and a plot,
 and the trait series of every leaf and of the plant (tables and a plot, growsplat.traits.series).
 Every stage writes atomically and records a content key (growsplat.stages): a rerun skips finished
@@ -50,6 +54,7 @@ from growsplat.cloud import EmptyCloudError
 from growsplat.data import Plant, crop_to_mask, day_views, load_plant
 from growsplat.deform import DeformConfig
 from growsplat.geometry import transform_points
+from growsplat.interp import InterpolateConfig
 from growsplat.io.atomic import FolderBusy, folder_lock, remove_stale_temporaries, write_json
 from growsplat.io.rig_files import rig_to_dict
 from growsplat.recon.config import ReconConfig
@@ -81,6 +86,7 @@ class RunConfig:
     orbit: OrbitConfig = field(default_factory=OrbitConfig)
     traits: TraitsConfig = field(default_factory=TraitsConfig)
     deform: DeformConfig = field(default_factory=DeformConfig)
+    interpolate: InterpolateConfig = field(default_factory=InterpolateConfig)
     image_scale: float = 1.0  # images are resized by this factor for training and evaluation
     crop_margin: float | None = 0.1  # views are cut to the mask box grown by this fraction; None: whole images
     holdout_every: int = 8  # cameras 0, 8, ... (rig order) are held out for evaluation; 0: none
@@ -307,8 +313,10 @@ def growth_day(plant: Plant, k: int, reference: int, out: Path, keys: dict, T_W:
     folder, older_folder = Path(out) / date, Path(out) / older_date
     organs_key = keys.get(f"traits:{older_date}")
     key = fingerprint("deform", keys[f"world:{date}"], keys[f"world:{older_date}"], organs_key, config.deform)
-    older = read_cloud(older_folder / "cloud.ply").transformed(T_W[reference])
-    if not is_done(folder, "deform", key):
+    done = is_done(folder, "deform", key)
+    # The older cloud serves the solve and the growth arrows only: a finished, unlogged stage skips it.
+    older = read_cloud(older_folder / "cloud.ply").transformed(T_W[reference]) if log or not done else None
+    if not done:
         # organs.ply holds cloud.ply's points in the same order, with their organ ids.
         organ = read_labelled_cloud_ply(older_folder / "organs.ply")[1] if organs_key else None
         newer = read_cloud(folder / "cloud.ply").transformed(T_W[k])
@@ -506,6 +514,44 @@ def growth(plant: Plant, out: Path, keys: dict, records: list[DayRecord], orbit:
         mark_done(out, "growth", key, ["growth.mp4"])
 
 
+def growth_daily(out: Path, keys: dict, records: list[DayRecord], orbit: list, config: RunConfig, device,
+                 log=None) -> None:  # fmt: skip
+    """The daily growth video growth_daily.mp4: the plant at ``config.interpolate.frames_per_day``
+    time steps a day from the first registered day to the last (growsplat.interp), along the
+    one orbit, each frame's date and time burned in; in Rerun each step on the ``time`` timeline.
+    Needs two registered days."""
+    from growsplat.interp import RunSequence, daily_plants, daily_times, label
+    from growsplat.render import timed_video
+
+    good = [r.date for r in records if r.T_W_k is not None]
+    if len(good) < 2:
+        return
+    law = config.interpolate
+    traits = [keys.get(f"traits:{d}") for d in good] if law.time_law != "linear" else None
+    key = fingerprint("growth_daily", [keys[f"world:{d}"] for d in good], [keys.get(f"deform:{d}") for d in good[1:]],
+                      traits, config.orbit, law, [c.T_cam_world for c in orbit])  # fmt: skip
+    done = is_done(out, "growth_daily", key)
+    if done and not log:
+        return
+    sequence, held = RunSequence(out), {}
+
+    def plants():
+        for when, splats, note in daily_plants(sequence, law, warp_device(device)):
+            if note:
+                held[note] = None
+            if log:
+                log.log_interpolated(when, splats)
+            yield label(when), splats
+
+    if done:
+        for _ in plants():  # the recording only: the video is there
+            pass
+        return
+    count = len(daily_times(sequence, law.frames_per_day))
+    timed_video(plants(), count, out / "growth_daily.mp4", orbit, law.fps, device=device)
+    mark_done(out, "growth_daily", key, ["growth_daily.mp4"], {"frames": count, "held": list(held)})
+
+
 def run(plant_dir: Path, out: Path, config: RunConfig = RunConfig(), device=None, sink: str | None = None,
         progress: bool = True) -> list[DayRecord]:  # fmt: skip
     """The whole method on one plant folder; returns the per-day records (also in summary.json).
@@ -562,6 +608,7 @@ def run(plant_dir: Path, out: Path, config: RunConfig = RunConfig(), device=None
             write_sequence(out, records)
         if orbit is not None:
             growth(plant, out, keys, records, orbit, config, device)
+            growth_daily(out, keys, records, orbit, config, device, log)
     return records
 
 

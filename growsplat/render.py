@@ -4,7 +4,9 @@ The orbit: ``n_frames`` pinhole cameras evenly spaced on a horizontal circle of 
 around the vertical axis through ``centre_m``, at height ``height_m`` (z in the world frame W, +z
 up), each looking at ``centre_m``. The same arguments give the same path, so every day's orbit video
 and the growth video share one camera path. The growth video shows day d on the d-th of D equal
-segments of one orbit, the day's label (its date) burned into the top-left corner.
+segments of one orbit, the day's label (its date) burned into the top-left corner; the daily growth
+video shows the plant at uniform time steps the same way, one turn over the whole series, each frame
+with its date and time.
 
 Videos are H.264 mp4 (yuv420p, faststart: plays in browsers) through imageio-ffmpeg's ffmpeg when
 it is installed, else OpenCV's 'mp4v' (MPEG-4 Part 2: OpenCV's wheels ship no H.264 encoder).
@@ -201,6 +203,21 @@ def growth_video(splats_per_day_in_W: Sequence[Splats], path, cameras: Sequence[
         burn_label(frame, label)
         for d, (splats, label) in enumerate(zip(splats_per_day_in_W, labels))
         for frame in iter_frames(splats, cameras[d * n // days : (d + 1) * n // days], device, background)
+    )
+    write_video(path, frames, fps)
+
+
+def timed_video(plants: Iterable[tuple[str, Splats]], count: int, path, cameras: Sequence[PinholeCamera],
+                fps: float = 8.0, device: str | torch.device | None = None,
+                background=(0.0, 0.0, 0.0)) -> None:  # fmt: skip
+    """(label, splats) pairs, ``count`` of them, along one orbit: the i-th through camera
+    i n // count (so the whole series makes one turn, as growth_video's days do), labelled."""
+    n = len(cameras)
+    if count < 1:
+        raise ValueError(f"{path}: no plants to show")
+    frames = (
+        burn_label(next(iter_frames(splats, [cameras[i * n // count]], device, background)), text)
+        for i, (text, splats) in enumerate(plants)
     )
     write_video(path, frames, fps)
 

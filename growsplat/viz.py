@@ -14,6 +14,8 @@ Entity tree and frames (``day`` is a sequence timeline, one step per capture day
   counted across days so that the curves of successive days follow one another;
 - ``register/source`` (aligned by the estimate), ``register/target``, ``register/correspondences``;
 - ``world/plant``: the day's plant in the world frame W, so scrubbing ``day`` shows the growth;
+- ``world/interpolated``: the plant interpolated between the registered days (growth_daily.mp4's
+  steps) on the ``time`` timeline (timestamps), so scrubbing ``time`` shows it grow hour by hour;
 - ``world/organs``: the day's cloud in W by organ (class id = organ id: the stem, each tracked leaf
   in its own colour, unassigned points grey), with its AnnotationContext;
 - ``traits/height_cm``, ``traits/leaf_count``, ``traits/total_leaf_area_cm2`` and
@@ -281,6 +283,14 @@ class Logger:
         """``world/plant``: the day's splats or cloud already moved into W, on the ``day`` timeline."""
         self._at_day(day)
         self._rec.log("world/plant", _plant_archetype(plant_in_W, max_ellipsoids))
+
+    @_when_enabled
+    def log_interpolated(self, when, plant_in_W: Splats, max_ellipsoids: int = 20_000) -> None:
+        """``world/interpolated``: the interpolated plant in W at ``when`` (a datetime) on the ``time``
+        timeline."""
+        self._rec.reset_time()
+        self._rec.set_time("time", timestamp=np.datetime64(when, "ns"))
+        self._rec.log("world/interpolated", _splat_archetype(plant_in_W, max_ellipsoids))
 
     @_when_enabled
     def log_growth(self, day: int, older_W: np.ndarray, moved_W: np.ndarray, max_arrows: int = 2000) -> None:

@@ -22,7 +22,8 @@ import pytest
 from growsplat.warp_runtime import init
 
 ENV = "GROWSPLAT_CPU_RESULTS"
-MODULES = ("test_raster", "test_render", "test_synthetic", "test_knn", "test_icp", "test_mcmc", "test_deform")  # the test modules that define cases
+MODULES = ("test_raster", "test_render", "test_synthetic", "test_knn", "test_icp", "test_mcmc", "test_deform",
+           "test_interpolate")  # the test modules that define cases
 CASES: dict[str, Callable[[str], dict[str, np.ndarray]]] = {}
 
 

@@ -68,6 +68,12 @@ def test_every_output_exists_and_opens(plant, finished):
         assert (day / "traits.json").is_file() and (day / "organs.ply").is_file()
     growth = cv2.VideoCapture(str(out / "growth.mp4"))
     assert growth.get(cv2.CAP_PROP_FRAME_COUNT) == 8
+    # The daily video: 4 time steps a day from the first day to the last, both included.
+    from datetime import date
+
+    daily = cv2.VideoCapture(str(out / "growth_daily.mp4"))
+    span_days = (date.fromisoformat(records[-1].date) - date.fromisoformat(records[0].date)).days
+    assert daily.get(cv2.CAP_PROP_FRAME_COUNT) == 4 * span_days + 1 and daily.get(cv2.CAP_PROP_FRAME_WIDTH) == 96
     assert cv2.imread(str(out / "metrics.png")) is not None
     assert cv2.imread(str(out / "traits.png")) is not None
     for table in ("traits.csv", "leaves.csv"):
@@ -230,9 +236,9 @@ def test_rerun_recording_holds_the_entity_tree(plant, finished, tmp_path, resume
     for expected in ("/rig/cam_03", "/rig/cam_03/image", "/rig/cam_03/mask", "/day/points_init", "/train/loss",
                      "/day/splats", "/register/source", "/register/target", "/register/correspondences",
                      "/world/plant", "/world/organs", "/world/growth", "/traits/height_cm", "/traits/leaf_count",
-                     "/traits/total_leaf_area_cm2", "/traits/leaf_area_cm2/1"):  # fmt: skip
+                     "/traits/total_leaf_area_cm2", "/traits/leaf_area_cm2/1", "/world/interpolated"):  # fmt: skip
         assert expected in paths, (expected, sorted(paths))
-    assert {"day", "iteration"} <= {c.name for c in schema.index_columns()}
+    assert {"day", "iteration", "time"} <= {c.name for c in schema.index_columns()}
 
 
 def test_rerun_resumes_without_redoing_finished_stages(plant, finished, monkeypatch):
@@ -244,7 +250,13 @@ def test_rerun_resumes_without_redoing_finished_stages(plant, finished, monkeypa
     stage_keys = lambda: [json.loads((out / r.date / "stages.json").read_text())["traits"] for r in records]  # noqa: E731
     keys = stage_keys()
     monkeypatch.setattr(traits, "measure_plant", lambda *a, **k: pytest.fail("a finished traits stage ran again"))
+    import growsplat.io.cloud_io as cloud_io
+
+    real_read, read = cloud_io.read_cloud, []
+    monkeypatch.setattr(cloud_io, "read_cloud", lambda path: read.append(Path(path)) or real_read(path))
     again = run(plant, out, CONFIG, "cpu", progress=False)
+    # Without a recording only the summary's heights read the clouds: each day's own, once.
+    assert sorted(read) == sorted(out / r.date / "cloud.ply" for r in records)
     assert [r.T_W_k for r in again] == [r.T_W_k for r in records]
     measured = lambda rs: [(r.leaf_count, r.total_leaf_area_m2) for r in rs]  # noqa: E731
     assert measured(again) == measured(records)

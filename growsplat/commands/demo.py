@@ -39,7 +39,8 @@ def add_parser(subparsers) -> None:
         help="generate a synthetic growing plant and run the whole pipeline on it",
         description="Writes a synthetic plant (15-camera rig, HALCON calibration, images, masks, "
         "points.ply, ground truth) to OUT/plant and runs `growsplat run` on it into OUT/run, with a "
-        "Rerun recording OUT/run/run.rrd; then compares the registration with the ground truth. "
+        "Rerun recording OUT/run/run.rrd; then compares the registration, the growth fields, the plant "
+        "interpolated between the days and the traits with the ground truth. "
         "Sizes suit the device: small on CPU (under ten minutes on two cores), larger on CUDA.",
     )
     p.add_argument("--out", type=Path, default=Path("demo_out"), help="output folder (default: demo_out)")
@@ -75,6 +76,7 @@ def compare_with_truth(plant: Path, run_dir: Path, records) -> None:
 
     from growsplat.deform import DeformationField
     from growsplat.geometry import invert_transform, transform_error, transform_points
+    from growsplat.synthetic import GrowthParams
     from growsplat.synthetic.dataset import read_flow, read_ground_truth
 
     truth = {d.date: d for d in read_ground_truth(plant)}
@@ -101,6 +103,7 @@ def compare_with_truth(plant: Path, run_dir: Path, records) -> None:
         height = truth[r.date].plant_height_m
         print(f"  {r.growth_from} -> {r.date}: mean end-point error {grown * 1e3:.2f} mm "
               f"({100 * grown / height:.2f}% of the plant height; the rigid pose alone {rigid * 1e3:.2f} mm)")
+    interpolation_check(run_dir, records, truth, GrowthParams(seed=SEED))
     print("\ntraits vs the synthetic ground truth:")
     for r in records:
         if r.leaf_count is not None:
@@ -109,6 +112,44 @@ def compare_with_truth(plant: Path, run_dir: Path, records) -> None:
                   f"{r.total_leaf_area_m2 * 1e4:.1f} cm2 (truth {true.leaf_area_m2 * 1e4:.1f})")  # fmt: skip
         elif r.traits_error:
             print(f"  {r.date}: no traits: {r.traits_error}")
+
+
+def interpolation_check(run_dir: Path, records, truth: dict, params) -> None:
+    """Print, for each pair of registered days, how far the plant interpolated at the middle of the
+    gap (growsplat.interp) lies from the generator's plant (``params``) at that age, and how far
+    each of the two captured days does: the symmetric Chamfer distance of the filtered clouds to the
+    true surface."""
+    import numpy as np
+
+    from growsplat.geometry import transform_points
+    from growsplat.interp import InterpolationError, RunSequence, day_time
+    from growsplat.register.filter import splats_to_cloud
+    from growsplat.register.knn import nearest_distance
+    from growsplat.synthetic import sample_surface
+    from growsplat.synthetic.plant import plant_mesh_at_age
+
+    try:
+        sequence = RunSequence(run_dir)
+    except InterpolationError:
+        return
+    good = [r for r in records if r.T_W_k is not None]
+    T_W_P = np.asarray(good[0].T_W_k) @ truth[good[0].date].T_rig_plant
+    chamfer = lambda a, b: 0.5 * float(nearest_distance(b, a).mean() + nearest_distance(a, b).mean())  # noqa: E731
+    print("\ninterpolation vs the synthetic ground truth (the plant at the middle of each gap):")
+    for older, newer in zip(good[:-1], good[1:]):
+        a, b = truth[older.date].plant_age_days, truth[newer.date].plant_age_days
+        mesh = plant_mesh_at_age(params, 0.5 * (a + b))
+        surface = transform_points(T_W_P, sample_surface(mesh, 20_000, np.random.default_rng(SEED))[0])
+        when = day_time(older.date) + (day_time(newer.date) - day_time(older.date)) / 2
+        try:
+            middle, _ = sequence.splats_at(when)
+        except InterpolationError as e:
+            print(f"  {older.date} -> {newer.date}: {e}")
+            continue
+        error = chamfer(splats_to_cloud(middle)[0].points, surface)
+        before, after = (chamfer(splats_to_cloud(sequence.splats(r.date))[0].points, surface) for r in (older, newer))
+        print(f"  {when:%Y-%m-%d %H:%M}: interpolated {error * 1e3:.2f} mm from the true plant (Chamfer); the captured "
+              f"{older.date} {before * 1e3:.2f} mm, {newer.date} {after * 1e3:.2f} mm")  # fmt: skip
 
 
 def run(args) -> int:

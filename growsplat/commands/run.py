@@ -15,7 +15,7 @@ def add_parser(subparsers) -> None:
         description="For each capture day: train Gaussian splats, filter them into a point cloud, "
         "register it to the previous day, move it into the world frame W, render an orbit video, segment "
         "the stem and each leaf and measure their traits (leaf ids follow each leaf from day to day); then "
-        "the growth video, transforms.json, summary.json, metrics.png and the trait tables traits.csv, "
+        "the growth video, the daily growth video (the plant interpolated between the days), transforms.json, summary.json, metrics.png and the trait tables traits.csv, "
         "leaves.csv and traits.png. Finished stages are "
         "skipped on a rerun; a changed setting redoes only the stages it affects.",
     )
@@ -30,7 +30,7 @@ def add_run_arguments(p) -> None:
     p.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
     p.add_argument("--rerun", default=None, metavar="SINK", help=RERUN_HELP)
     p.add_argument("--config", type=Path, default=None, help="JSON/YAML file of settings (sections recon, filter, "
-                   "register, orbit, traits; top-level image_scale, holdout_every)")  # fmt: skip
+                   "register, orbit, traits, deform, interpolate; top-level image_scale, holdout_every)")  # fmt: skip
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override one setting, e.g. --set recon.iterations=3000 (repeatable)")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -78,7 +78,7 @@ def execute(plant_dir: Path, out: Path, config, args) -> tuple[int, list]:
         print(f"growsplat run: {e}\n  finished days are kept in {out}; fix the cause and rerun to resume", file=sys.stderr)
         return 1, []
     print_table(records)
-    print(f"\nresults in {out}: growth.mp4, transforms.json, summary.json, metrics.png, traits.csv, leaves.csv, "
+    print(f"\nresults in {out}: growth.mp4, growth_daily.mp4, transforms.json, summary.json, metrics.png, traits.csv, leaves.csv, "
           "traits.png, <date>/orbit.mp4, <date>/traits.json, <date>/organs.ply")
     return (0 if all(r.status == "ok" for r in records) else 3), records
 

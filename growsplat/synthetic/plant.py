@@ -458,6 +458,11 @@ def plant_mesh(params: GrowthParams, day_index: int) -> Mesh:
     return _Plant(params, capture_ages_days(params, day_index + 1)[-1]).mesh()
 
 
+def plant_mesh_at_age(params: GrowthParams, age_days: float) -> Mesh:
+    """The plant, its pot and the soil at any age [days] (between captures too), in the plant frame P [m]."""
+    return _Plant(params, age_days).mesh()
+
+
 def organ_truth(params: GrowthParams, day_index: int) -> dict:
     """Organ-level ground truth of capture ``day_index`` in frame P (metres, degrees).
 
