@@ -19,9 +19,11 @@ a stale stages.json can do is make the next reader redo a stage. Each (plant, da
 derived from the plant, the output folder and the settings, so Dask never runs it twice at once,
 even when two batches of the same work share a scheduler.
 
-GPUs: a local cluster gets one worker process per visible GPU, with CUDA_VISIBLE_DEVICES set to
-that GPU alone (so the worker's ``cuda`` is its GPU) and a ``GPU=1`` resource; the assignment is the
-pure function :func:`worker_specs`. Without GPUs, one single-threaded worker per CPU core.
+GPUs: a local cluster gets two worker processes per visible GPU (one where the machine has fewer
+than WORKERS_PER_GPU x MIN_CORES_PER_WORKER CPU cores per GPU: :func:`default_workers`), each with
+CUDA_VISIBLE_DEVICES set to its GPU alone (so the worker's ``cuda`` is its GPU) and a ``GPU=1``
+resource; the assignment is the pure function :func:`worker_specs`. Without GPUs, one worker per
+CPU core, each with an equal share of the cores for torch's threads.
 """
 
 from __future__ import annotations
@@ -352,7 +354,9 @@ def run_batch(manifest: Manifest, out: Path, client, config: RunConfig | None = 
 
     config = config or manifest.config
     out = prepare_output(Path(out).resolve())
-    # One batch per output folder (each plant's run holds its own folder, pipeline.output_in_use).
+    # One batch per output folder. Inside it a plant's folder is held only by its plant task
+    # (pipeline.run, pipeline.output_in_use); its day tasks run at once on several workers, so they
+    # rely on per-process temporary names and stages.json's lock instead.
     with output_in_use(out):
         resources = task_resources(client)
         status = {p.name: PlantStatus(p.name, len(p.plant.days)) for p in manifest.plants}

@@ -2,6 +2,7 @@
 
 import os
 import stat
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -62,3 +63,30 @@ def test_stages_recorded_by_two_processes_at_once_are_all_kept(tmp_path):
     for w in workers:
         w.join()
     assert len(json.loads((tmp_path / "stages.json").read_text())) == 600
+
+
+def test_the_next_run_removes_what_a_writer_killed_mid_write_left(tmp_path):
+    # A real atomic_path writer killed with SIGKILL between writing and renaming, then the
+    # pipeline's entry (output_in_use, what `run` and `batch` take first): the names the writer
+    # gives and the names the cleaner looks for must agree.
+    import signal
+    import subprocess
+    import sys
+
+    from growsplat.pipeline import output_in_use
+
+    out = tmp_path / "out"
+    writer = ("import sys, time\n"
+              "from growsplat.io.atomic import atomic_path\n"
+              f"with atomic_path({str(out / 'day' / 'splats.ply')!r}) as tmp:\n"
+              "    tmp.write_bytes(b'partial')\n"
+              "    print(tmp, flush=True)\n"
+              "    time.sleep(600)\n")  # fmt: skip
+    proc = subprocess.Popen([sys.executable, "-c", writer], stdout=subprocess.PIPE, text=True)
+    left = Path(proc.stdout.readline().strip())
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert left.read_bytes() == b"partial" and not (out / "day" / "splats.ply").exists()
+    with output_in_use(out):
+        assert not left.exists()
+    assert sorted(p.name for p in (out / "day").iterdir()) == []

@@ -190,6 +190,18 @@ def _worker_mid_reconstruction(client, out: Path, proc, seconds: float = 1.0):
     return None
 
 
+def test_a_batch_on_an_output_folder_in_use_is_refused_before_any_work(plants, tmp_path):
+    # No client: the refusal must come before the batch touches the cluster or writes a plant folder.
+    from growsplat.io.atomic import folder_lock
+    from growsplat.pipeline import OUT_LOCK, OutputError
+
+    out = tmp_path / "out"
+    with folder_lock(out, OUT_LOCK):  # as a running `growsplat run` or `batch` holds it
+        with pytest.raises(OutputError, match="in use by growsplat pid .*choose another --out"):
+            batch.run_batch(load_manifest(plants), out, client=None, device="cpu", report=None)
+    assert sorted(p.name for p in out.iterdir()) == [OUT_LOCK]
+
+
 # ------------------------------------------------------------------------------ manifests
 def test_a_missing_plant_folder_fails_before_any_work_naming_the_folder(plants, tmp_path, capsys, monkeypatch):
     manifest = tmp_path / "m.yaml"

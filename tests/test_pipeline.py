@@ -302,6 +302,8 @@ def test_kill_and_resume_gives_the_same_outputs(tmp_path):
         for day in days:
             assert (resumed / day / name).read_bytes() == (reference / day / name).read_bytes(), (day, name)
     assert json.loads((resumed / "transforms.json").read_text()) == json.loads((reference / "transforms.json").read_text())
+    # what the killed run was writing is gone: the resumed run removed its dead writer's temporaries
+    assert not [p for p in resumed.rglob(".*") if p.is_file() and p.name != ".growsplat.lock"]
 
 
 # ------------------------------------------------------------------------------------- faults

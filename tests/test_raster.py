@@ -261,7 +261,7 @@ def test_cpu_cuda_parity():
 
 def test_reference_sh_matches_scipy():
     """The reference's SH polynomials are sqrt(2) Im / Y_l^0 / sqrt(2) Re of scipy's complex SH."""
-    special = pytest.importorskip("scipy.special")
+    from scipy import special
     from reference_renderer import sh_basis
 
     g = torch.Generator().manual_seed(0)

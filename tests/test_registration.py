@@ -1,10 +1,13 @@
 """Registration across growth on the synthetic plant (ground truth from the generator), CLI and chain.
 
 ``test_ten_day_chain_within_half_a_degree_and_half_a_percent`` checks the accuracy target (every
-pair and the composed chain within 0.5 deg and 0.5 % of the plant height); the other bounds sit
-at about twice what each test measured (stated beside it), on sparse 3000-point clouds.
+pair and the composed chain within 0.5 deg and 0.5 % of the plant height) where BENCHMARKS.md
+says it is met: 20 000 points a day, 0.5 mm noise, on two seeds (at 10 000 points / 1 mm it is not,
+and nothing here claims it). The other bounds sit at about twice what each test measured (stated
+beside it), on sparse 3000-point clouds.
 """
 
+import functools
 import json
 import subprocess
 import sys
@@ -24,8 +27,10 @@ from growsplat.synthetic import GrowthParams, SyntheticConfig, day_point_cloud, 
 CONFIG = PairConfig()
 
 
+@functools.cache
 def synthetic_days(seed: int) -> list:
-    """Four synthetic capture days in their rig frames: (cloud, T_rig_plant, plant height)."""
+    """Four synthetic capture days in their rig frames: (cloud, T_rig_plant, plant height); one
+    sampling per seed for the whole module (the registrations do not change their clouds)."""
     params = GrowthParams(seed=seed)
     config = SyntheticConfig(growth=params, points_per_day=3000, point_noise_m=0.0005)
     out = []
@@ -43,10 +48,10 @@ def days():
 
 
 @pytest.mark.parametrize("seed", [3, 4])
-def test_consecutive_days_register_despite_growth_and_random_yaw(days, seed):
+def test_consecutive_days_register_despite_growth_and_random_yaw(seed):
     # Sparse clouds (3000 points): measured on seeds 3-5 at most 0.24 deg and 0.39 % of the height
     # (the rig frame's origin is at the pot), so the bounds leave a 2x margin.
-    clouds = days if seed == 3 else synthetic_days(seed)
+    clouds = synthetic_days(seed)
     for (older, T_o, height), (newer, T_n, _) in zip(clouds[:-1], clouds[1:]):
         result = register_pair(newer, older, CONFIG)
         rot, t = transform_error(result.T_target_source, T_o @ invert_transform(T_n))
@@ -55,16 +60,19 @@ def test_consecutive_days_register_despite_growth_and_random_yaw(days, seed):
         assert result.candidates[0]["score"] > 0.8
 
 
-def test_ten_day_chain_within_half_a_degree_and_half_a_percent():
+@pytest.mark.parametrize("seed", [0, 2])
+def test_ten_day_chain_within_half_a_degree_and_half_a_percent(seed):
     # 20 000 points a day with 0.5 mm noise (a rig cloud of a 7-15 cm seedling); the chain composes
-    # nine registrations, so its error is what a breeder's growth curve sees on day 10.
-    params = GrowthParams(seed=2)
+    # nine registrations, so its error is what a breeder's growth curve sees on day 10. The bound is
+    # the target itself; measured (2026-12-17) worst pair 0.15 / 0.22 deg and 0.22 / 0.23 %, chain
+    # 0.17 / 0.25 deg and 0.39 / 0.36 % on seeds 0 / 2.
+    params = GrowthParams(seed=seed)
     config = SyntheticConfig(growth=params, points_per_day=20000, point_noise_m=0.0005)
     clouds, poses, heights = [], [], []
     for d in range(10):
         mesh = plant_mesh(params, d)
         poses.append(placement(params, d))
-        pts, colors = day_point_cloud(mesh.transformed(poses[-1]), config, np.random.default_rng(2000 + d))
+        pts, colors = day_point_cloud(mesh.transformed(poses[-1]), config, np.random.default_rng(1000 * seed + d))
         clouds.append(Cloud(pts.astype(np.float64), colors.astype(np.float64)))
         heights.append(plant_height_m(mesh))
     seq = register_sequence(clouds, [f"day{d}" for d in range(10)])
@@ -79,7 +87,12 @@ def test_ten_day_chain_within_half_a_degree_and_half_a_percent():
     assert errors[:, [0, 2]].max() < 0.5 and errors[:, [1, 3]].max() < 0.005, errors
 
 
-def test_world_frame_at_stem_base_and_chain(days):
+@pytest.mark.parametrize("seed", [3, 4])
+def test_world_frame_at_stem_base_and_chain(seed):
+    # Measured on seeds 3 / 4: W's origin 0.80 / 0.51 mm from the true stem base, its +z 2.32 /
+    # 1.64 deg from the stem (the first day's stem fit on 3000 points), the chain to each day at
+    # most 0.14 / 0.26 deg and 0.38 / 0.34 % of the height: the chain's bounds are the pairs'.
+    days = synthetic_days(seed)
     seq = register_sequence([d[0] for d in days], [f"day{i}" for i in range(len(days))], CONFIG)
     T_W_rig0 = seq.days[0].T_W_k
     D = T_W_rig0 @ days[0][1]  # plant frame of day 0 into W: a pure yaw if W is right
@@ -89,8 +102,7 @@ def test_world_frame_at_stem_base_and_chain(days):
         assert seq.days[k].ok and seq.days[k].prev == f"day{k - 1}"
         T_0k = invert_transform(T_W_rig0) @ seq.days[k].T_W_k
         rot, t = transform_error(T_0k, days[0][1] @ invert_transform(days[k][1]))
-        # The three pairs measure 0.03-0.24 deg and up to 0.39 % (test above); the chain adds them.
-        assert rot < 1.0 and t < 0.01 * days[k][2], (rot, t / days[k][2])
+        assert rot < 0.5 and t < 0.008 * days[k][2], (rot, t / days[k][2])
 
 
 def test_unrelated_cloud_fails_and_chain_continues(days, tmp_path):
@@ -175,6 +187,7 @@ def test_large_clouds_are_downsampled_to_the_same_answer(days):
     full = register_pair(newer, older, CONFIG)
     small = register_pair(newer, older, PairConfig(max_points=1500))
     rot, t = transform_error(small.T_target_source, full.T_target_source)
+    # measured 0.24 deg / 0.60 % (seed 3), 0.08 deg / 0.29 % (seed 4): two answers within each's error
     assert small.ok and rot < 1.0 and t < 0.01 * height, (rot, t / height)
 
 

@@ -7,6 +7,8 @@ from growsplat.geometry import invert_transform, look_at, make_transform, rotvec
 from growsplat.raster import rasterize
 from growsplat.splats import Splats, rgb_to_sh_dc, sh_basis, sh_dc_to_rgb, sh_rotation, transform_splats
 
+from reference_renderer import sh_basis as reference_sh_basis
+
 
 def random_splats(n, degree, seed=0):
     g = torch.Generator().manual_seed(seed)
@@ -28,8 +30,13 @@ def test_sh_rotation_rotates_the_colour_function(degree):
     dirs = rng.normal(size=(50, 3))
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
     c = rng.normal(size=(degree + 1) ** 2)
+
+    def basis(d):  # the reference's polynomials (checked against scipy), not the package's
+        return reference_sh_basis(torch.from_numpy(d), degree).numpy()
+
+    assert np.allclose(sh_basis(dirs, degree), basis(dirs), atol=1e-12)
     # the rotated coefficients, seen from R d, give what the original gives from d
-    assert np.allclose(sh_basis(dirs @ R.T, degree) @ (sh_rotation(R, degree) @ c), sh_basis(dirs, degree) @ c, atol=1e-12)
+    assert np.allclose(basis(dirs @ R.T) @ (sh_rotation(R, degree) @ c), basis(dirs) @ c, atol=1e-12)
 
 
 def test_transformed_splats_render_like_the_originals_from_the_moved_camera():
@@ -46,3 +53,5 @@ def test_transformed_splats_render_like_the_originals_from_the_moved_camera():
 def test_dc_colour_conversion_round_trips():
     rgb = torch.rand(10, 3)
     assert torch.allclose(sh_dc_to_rgb(rgb_to_sh_dc(rgb)), rgb, atol=1e-7)
+    # 3DGS's convention: rgb = 0.5 + Y_0^0 dc, Y_0^0 = 1 / (2 sqrt(pi))
+    assert torch.allclose(rgb_to_sh_dc(rgb), (rgb - 0.5) * 2 * np.sqrt(np.pi), atol=1e-6)

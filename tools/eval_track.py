@@ -114,6 +114,7 @@ def sampled_rows(args, config: DeformConfig) -> list[dict]:
                 "epe_mean_pct": 100 * epe.mean() / height, "epe_p95_pct": 100 * np.percentile(epe, 95) / height,
                 "rigid_epe_mean_pct": 100 * epe_rigid.mean() / height,
                 "epe_ratio": float(epe.mean() / epe_rigid.mean()),
+                "epe_mean_pct_by_organ": {int(o): 100 * float(epe[organ == o].mean()) / height for o in np.unique(organ)},
                 "identity": float(np.mean(found[: len(points)] == organ)),
                 "identity_ceiling": float(np.mean(found[len(points):] == organ)),
                 "chamfer_rigid_mm": 1e3 * chamfer(transform_points(T, src_plant), tgt_plant, args.device),

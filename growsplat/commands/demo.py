@@ -23,9 +23,9 @@ class DemoSize:
     orbit_frames: int
 
 
-# The CPU size keeps the whole demo near two minutes on two cores; at 320 x 256 a pixel is ~2 mm on
-# the seedling and the trained clouds register only to ~1.7 % of its height (0.4 % at 640 x 512).
-# A GPU affords real training.
+# The CPU size keeps the whole demo within a few minutes on two cores (BENCHMARKS.md); at 320 x 256
+# a pixel is ~2 mm on the seedling and the trained clouds register only to ~1.7 % of its height
+# (0.2-0.5 % at 640 x 512). A GPU affords real training.
 SIZES = {
     "cpu": DemoSize(640, 512, 4, 600, 5_000, (320, 240), 72),
     "cuda": DemoSize(640, 512, 5, 7000, 300_000, (640, 480), 120),

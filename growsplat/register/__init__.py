@@ -3,7 +3,9 @@
     cloud, counts = splats_to_cloud(splats)                 # filter trained splats
     result = register_pair(newer, older)                    # T_older_newer, result.ok
     seq = register_sequence(clouds, dates)                  # T_prev_k and T_W_k per day
-    write_transforms(plant_out / "transforms.json", seq)
+    write_transforms(plant_out / "registration_chain.json", seq)  # what `growsplat register` writes
+
+`growsplat run` writes its own transforms.json (pipeline.write_sequence), in another schema.
 """
 
 import importlib
