@@ -455,7 +455,7 @@ def plant_mesh(params: GrowthParams, day_index: int) -> Mesh:
     """The plant, its pot and the soil on capture ``day_index`` (0-based), in the plant frame P [m]."""
     if day_index < 0:
         raise ValueError(f"plant_mesh: day_index must be >= 0, got {day_index}")
-    return _Plant(params, capture_ages_days(params, day_index + 1)[-1]).mesh()
+    return plant_mesh_at_age(params, capture_ages_days(params, day_index + 1)[-1])
 
 
 def plant_mesh_at_age(params: GrowthParams, age_days: float) -> Mesh:
