@@ -99,10 +99,10 @@ class ReconConfig:
 
 
 # Training steps per device kind when ``ReconConfig.iterations`` is None. The GPU's are
-# splatfacto's 7000. A CPU step costs ~50-100x a GPU step, and on synthetic days at 96 x 80 and
-# 320 x 256 px the held-out masked PSNR does not rise past 1000 steps while the training views'
-# still does; 2000 gives MCMC 15 relocations and the registration figures on trained clouds were
-# measured at 1500 (BENCHMARKS.md, "CPU profile").
+# splatfacto's 7000. A CPU step costs ~50-100x a GPU step. On synthetic days at 96 x 80 and
+# 320 x 256 px the held-out masked PSNR does not rise past 1000 steps, while on the real fern it
+# gains 1.6 dB from 1000 to 2000; 2000 also gives MCMC 15 relocations and is above the 1500 steps
+# of the registration figures on trained clouds (BENCHMARKS.md, "CPU profile").
 STEPS_BY_DEVICE = {"cuda": 7000, "cpu": 2000}
 
 
