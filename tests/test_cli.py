@@ -60,6 +60,23 @@ def test_device_cuda_without_cuda_is_one_line_and_writes_nothing(tmp_path, capsy
     assert not (tmp_path / "out").exists() and not (tmp_path / "synth").exists()
 
 
+def test_synth_realism_presets_and_a_bad_value(tmp_path, capsys):
+    import json
+
+    small = ["--days", "1", "--res", "32", "24", "--device", "cpu"]
+    for preset, expected in ((None, "real"), ("none", None), ("hard", "hard")):
+        out = tmp_path / str(preset)
+        assert main(["synth", str(out), *small] + ([] if preset is None else ["--realism", preset])) == 0
+        truth = json.loads((out / "ground_truth.json").read_text())
+        assert truth.get("realism", {}).get("preset") == expected
+        assert f"realism {expected or 'none'}" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as info:
+        main(["synth", str(tmp_path / "bad"), *small, "--realism", "wild"])
+    assert info.value.code == 2 and not (tmp_path / "bad").exists()
+    err = capsys.readouterr().err
+    assert "argument --realism: invalid choice: 'wild'" in err and all(name in err for name in ("none", "real", "hard"))
+
+
 def test_warp_start_up_drops_only_the_no_driver_line(capfd):
     import os
 

@@ -1,9 +1,12 @@
-"""growsplat synth OUT --days N --res W H --seed S: a synthetic growing plant with ground truth."""
+"""growsplat synth OUT --days N --res W H --seed S [--realism none|real|hard]: a synthetic growing plant
+with ground truth."""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
+
+from growsplat.synthetic.realism import DEFAULT_REALISM, REALISM
 
 
 def add_parser(subparsers) -> None:
@@ -21,6 +24,11 @@ def add_parser(subparsers) -> None:
                    help="image width and height [pixels] (default: 96 80)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="random seed of plant, schedule and placements (default: 0)")
     p.add_argument("--samples", type=int, default=2, help="anti-aliasing rays per pixel and axis (default: 2)")
+    p.add_argument("--realism", choices=tuple(REALISM), default=DEFAULT_REALISM,
+                   help="what the rig gets wrong: none (ideal images, exact masks and calibration, a still "
+                   "plant), real (per-camera exposure, white balance, vignetting, noise, blur, mask errors, "
+                   "calibration drift, leaf motion and sway) or hard (real plus a neighbour's leaf at some "
+                   f"image borders and one badly exposed camera a day); default: {DEFAULT_REALISM}")  # fmt: skip
     p.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
     p.add_argument("--overwrite", action="store_true", help="replace the files of an earlier run in OUT")
     p.set_defaults(func=run)
@@ -35,7 +43,9 @@ def run(args) -> int:
     if args.days < 1 or width < 1 or height < 1 or args.samples < 1:
         print("synth: --days, --res and --samples must be positive", file=sys.stderr)
         return 1
-    config = SyntheticConfig(shading=dataclasses.replace(Shading(), samples_per_axis=args.samples))
+    config = SyntheticConfig(
+        shading=dataclasses.replace(Shading(), samples_per_axis=args.samples), realism=REALISM[args.realism]
+    )
     try:
         out = generate(
             args.out, args.days, width, height, args.seed, args.device, config, args.overwrite, progress=True
@@ -43,5 +53,6 @@ def run(args) -> int:
     except FileExistsError as e:
         print(e, file=sys.stderr)
         return 1
-    print(f"{out}: {args.days} days of a synthetic plant at {width}x{height} px (seed {args.seed})")
+    print(f"{out}: {args.days} days of a synthetic plant at {width}x{height} px (seed {args.seed}, "
+          f"realism {args.realism})")  # fmt: skip
     return 0

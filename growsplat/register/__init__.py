@@ -8,9 +8,9 @@
 `growsplat run` writes its own transforms.json (pipeline.write_sequence), in another schema.
 """
 
-import importlib
+from growsplat.lazy import lazy_exports
 
-_WHERE = {
+__getattr__, __all__ = lazy_exports(__name__, {
     "CoarseConfig": "coarse", "coarse_register": "coarse", "PlantFrame": "frame", "plant_frame": "frame",
     "SplatFilter": "filter", "splats_to_cloud": "filter", "GrowthModel": "fine", "ICPCriteria": "fine",
     "ICPLevel": "fine", "growth_icp": "fine", "icp": "fine", "icp_batch": "fine", "kiss_icp": "fine",
@@ -18,14 +18,4 @@ _WHERE = {
     "remove_outliers": "knn", "voxel_downsample": "knn", "PairConfig": "pair", "register_pair": "pair",
     "RegistrationResult": "result", "Sequence": "sequence", "register_sequence": "sequence",
     "world_from_first": "sequence", "write_transforms": "sequence",
-}  # fmt: skip
-
-
-def __getattr__(name: str):
-    # Lazy, so that the CLI can read growsplat.register.methods without importing Warp and torch.
-    if name not in _WHERE:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(f"growsplat.register.{_WHERE[name]}"), name)
-
-
-__all__ = sorted(_WHERE)
+})  # fmt: skip

@@ -11,7 +11,8 @@ Layout (the dataset format of growsplat.data, plus ground truth)::
     OUT/ground_truth/<OLDER>_<NEWER>_flow.npz            material points of one day and where they are
                                                          on the next capture day (rig frames)
     OUT/ground_truth.json                                per-day T_rig_plant, height, leaf area, leaves,
-                                                         stem, internodes and per-leaf traits
+                                                         stem, internodes and per-leaf traits (and what
+                                                         a realism preset drew, growsplat.synthetic.realism)
 
 Every file is written atomically; the same seed and size give byte-identical files (on one device).
 """
@@ -37,6 +38,7 @@ from growsplat.synthetic.cameras import make_rig
 from growsplat.organs import UNASSIGNED
 from growsplat.synthetic.mesh import sample_surface_with_faces, write_mesh_ply, write_points_ply
 from growsplat.synthetic.plant import (
+    MOTION_FIELDS,
     STREAM_FLOW,
     STREAM_POINTS,
     GrowthParams,
@@ -49,9 +51,11 @@ from growsplat.synthetic.plant import (
     placement,
     plant_height_m,
     plant_mesh,
+    plant_motion,
     stream_rng,
 )
-from growsplat.synthetic.render import Shading, render_day
+from growsplat.synthetic.realism import REALISM, Realism, preset_name, realistic_day, with_motion
+from growsplat.synthetic.render import Shading
 
 GROUND_TRUTH_FILE = "ground_truth.json"
 FRAMES_NOTE = (
@@ -65,7 +69,11 @@ FRAMES_NOTE = (
 
 @dataclass(frozen=True)
 class SyntheticConfig:
-    """Everything of a synthetic plant folder apart from its size, day count and seed."""
+    """Everything of a synthetic plant folder apart from its size, day count and seed.
+
+    ``realism`` (growsplat.synthetic.realism) is what the rig gets wrong; the library's default is the
+    ideal capture (``REALISM["none"]``), the command line's ``DEFAULT_REALISM``.
+    """
 
     growth: GrowthParams = GrowthParams()
     shading: Shading = Shading()
@@ -74,6 +82,7 @@ class SyntheticConfig:
     color_noise: float = 0.02
     outlier_fraction: float = 0.01
     outlier_margin_m: float = 0.05
+    realism: Realism = REALISM["none"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -164,11 +173,12 @@ def generate(
     """Write a synthetic plant folder of ``days`` captures at ``width`` x ``height`` pixels; returns it.
 
     ``seed`` replaces ``config.growth.seed``; ``device`` runs the renderer (default: cuda if present).
+    The plant moves as ``config.realism`` says (realism.with_motion).
     """
     if days < 1:
         raise ValueError(f"generate: days must be >= 1, got {days}")
     out_dir = Path(out_dir)
-    growth = dataclasses.replace(config.growth, seed=seed)
+    growth = with_motion(dataclasses.replace(config.growth, seed=seed), config.realism)
     dates = [d.isoformat() for d in capture_dates(growth, days)]
     _check_output_folder(out_dir, dates, overwrite)
     # OpenCV (PNG writing) and tqdm are imported here: the GPU machine renders without them.
@@ -185,7 +195,7 @@ def generate(
         mesh = plant_mesh(growth, day_index)
         T_rig_plant = placement(growth, day_index)
         in_rig = mesh.transformed(T_rig_plant)
-        images, masks = render_day(rig, in_rig, device, config.shading)
+        images, masks, cameras = realistic_day(rig, in_rig, growth, day_index, config.realism, device, config.shading)
         day_dir = out_dir / date
         for cam, image, mask in zip(rig.cameras, images, masks):
             write_image(day_dir / "images" / f"{cam.name}.png", image)
@@ -209,6 +219,8 @@ def generate(
             **{key: truth[key] for key in ("total_leaf_area_m2", "stem", "internode_lengths_m", "leaves")},
             "organs": organs_rel,
         }
+        if cameras is not None or plant_motion(growth, day_index) is not None:
+            record["realism"] = _realism_record(growth, day_index, truth, cameras)
         if day_index > 0:
             older = day_index - 1
             flow_rng = stream_rng(growth, STREAM_FLOW, older)
@@ -221,9 +233,16 @@ def generate(
                 flow["organ"],
             )
         records.append(record)
+    # A still plant's record leaves the motion fields out, so that its files are those of a
+    # generator without them.
     growth_json = {
-        k: (v.isoformat() if isinstance(v, datetime.date) else v) for k, v in dataclasses.asdict(growth).items()
+        k: (v.isoformat() if isinstance(v, datetime.date) else v)
+        for k, v in dataclasses.asdict(growth).items()
+        if not (k in MOTION_FIELDS and v == 0.0)
     }
+    realism = {} if config.realism == REALISM["none"] else {
+        "realism": {"preset": preset_name(config.realism), **dataclasses.asdict(config.realism)}
+    }  # fmt: skip
     write_json(
         out_dir / GROUND_TRUTH_FILE,
         {
@@ -232,10 +251,30 @@ def generate(
             "image_size": [width, height],
             "frames": FRAMES_NOTE,
             "growth": growth_json,
+            **realism,
             "days": records,
         },
     )
     return out_dir
+
+
+def _realism_record(growth: GrowthParams, day_index: int, truth: dict, cameras: list[dict] | None) -> dict:
+    """A day's ``realism`` record (docs/dataset.md): the plant's motion that day, in degrees (each
+    emerged leaf's offsets by organ id, the sway's rotation vector in frame P), and the per-camera
+    records of realism.realistic_day (none for an ideal capture of a moving plant)."""
+    record = {}
+    motion = plant_motion(growth, day_index)
+    if motion is not None:
+        record["sway_deg"] = np.degrees(motion.sway).tolist()
+        record["leaves"] = [
+            {"id": leaf["id"], "elevation_offset_deg": float(np.degrees(motion.leaf_elevation[k])),
+             "azimuth_offset_deg": float(np.degrees(motion.leaf_azimuth[k]))}
+            # Leaves emerge in index order, so the k-th record is leaf k.
+            for k, leaf in enumerate(truth["leaves"])
+        ]  # fmt: skip
+    if cameras is not None:
+        record["cameras"] = cameras
+    return record
 
 
 def read_ground_truth(plant_folder: str | Path) -> list[GroundTruthDay]:

@@ -19,13 +19,20 @@ width, orientation and insertion) on the same geometry the mesh is built from.
 
 Every random choice comes from ``numpy.random.SeedSequence`` streams of ``GrowthParams.seed``:
 one for the plant's structure, one for the capture schedule and one per day for the placement
-(the dataset adds one per day for its point cloud and one per pair of days for the material flow).
+(the dataset adds one per day for its point cloud and one per pair of days for the material flow),
+one per day for the plant's motion, and those of growsplat.synthetic.realism's image effects.
+
+Motion beyond growth (off by default): on each capture day every leaf turns about its insertion by
+small offsets of its elevation and azimuth, and the whole plant sways, tilted about its stem base
+(``plant_motion``). It is part of the true plant of that day: ``plant_mesh``, ``organ_truth`` and
+``material_flow`` all show the moved plant; ``plant_mesh_at_age`` shows the still plant.
 
 ``material_flow`` follows material points of the plant surface from one capture to a later one.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 from dataclasses import dataclass
 
@@ -49,6 +56,9 @@ from growsplat.synthetic.mesh import (
 STREAM_STRUCTURE, STREAM_SCHEDULE, STREAM_PLACEMENT, STREAM_POINTS = 0, 1, 2, 3
 # Its own stream, so that adding the flow's draws changed nothing else a seed gives.
 STREAM_FLOW = 4
+# Issue 16's realism, one stream per effect: none of the streams above changes, and one effect's
+# amplitude changes no other effect's draws. The image effects' streams are used by realism.py.
+STREAM_MOTION, STREAM_CAMERA, STREAM_EXPOSURE, STREAM_SENSOR, STREAM_MASK, STREAM_DRIFT, STREAM_INTRUDER = range(5, 12)
 
 
 @dataclass(frozen=True)
@@ -88,6 +98,13 @@ class GrowthParams:
     # Issue 2's placement is a random yaw and a shift; a tilt (an un-levelled pot) is only for
     # sensitivity studies of registration.
     placement_tilt_deg: float = 0.0
+    # Motion beyond growth on each capture day (plant_motion); 0 keeps the plant still.
+    leaf_motion_deg: float = 0.0
+    sway_deg: float = 0.0
+
+
+# The GrowthParams fields of the plant's motion: a still plant's records leave them out.
+MOTION_FIELDS = ("leaf_motion_deg", "sway_deg")
 
 
 def stream_rng(params: GrowthParams, *stream: int) -> np.random.Generator:
@@ -131,6 +148,42 @@ def placement(params: GrowthParams, day_index: int) -> np.ndarray:
     direction = rng.uniform(0.0, 2.0 * np.pi)
     R = rotvec_to_rotmat(tilt * np.array([np.cos(tilt_axis), np.sin(tilt_axis), 0.0])) @ rot_z(yaw)
     return make_transform(R, [radius * np.cos(direction), radius * np.sin(direction), 0.0])
+
+
+@dataclass(frozen=True, eq=False)
+class PlantMotion:
+    """How the plant stands on one capture day beyond its growth (radians, frame P).
+
+    ``leaf_elevation`` and ``leaf_azimuth`` (max_leaves,) turn each leaf as a whole about its
+    insertion: its petiole and midrib rise by the elevation offset, and the leaf swings about the
+    stem by the azimuth offset. ``sway`` (3,) is a horizontal rotation vector that tilts the whole
+    plant (stem and leaves, not the pot) about its stem base, the origin of P.
+    """
+
+    leaf_elevation: np.ndarray
+    leaf_azimuth: np.ndarray
+    sway: np.ndarray
+
+
+# Offsets are normal draws clipped at this many standard deviations, so that no rare tail draw
+# turns a leaf into the stem or the soil.
+_MOTION_CLIP_SIGMA = 2.5
+
+
+def plant_motion(params: GrowthParams, day_index: int) -> PlantMotion | None:
+    """The plant's motion on capture ``day_index``, drawn anew each day; None for a still plant.
+
+    Each leaf's elevation and azimuth offsets are normal with standard deviation
+    ``leaf_motion_deg``, each horizontal component of the sway normal with ``sway_deg`` (both
+    clipped at 2.5 standard deviations); the draws are the same whatever the amplitudes.
+    """
+    if params.leaf_motion_deg == 0.0 and params.sway_deg == 0.0:
+        return None
+    rng = stream_rng(params, STREAM_MOTION, day_index)
+    unit = lambda size: np.clip(rng.standard_normal(size), -_MOTION_CLIP_SIGMA, _MOTION_CLIP_SIGMA)  # noqa: E731
+    leaf = np.radians(params.leaf_motion_deg) * unit((2, params.max_leaves))
+    sway = np.radians(params.sway_deg) * np.append(unit(2), 0.0)
+    return PlantMotion(leaf_elevation=leaf[0], leaf_azimuth=leaf[1], sway=sway)
 
 
 @dataclass(frozen=True)
@@ -284,12 +337,32 @@ def _leaf_truth(k: int, geometry: _LeafGeometry, petiole: Mesh, blade: Mesh) -> 
 
 
 class _Plant:
-    """The plant of one ``GrowthParams`` at a given age (all lengths [m], angles [rad])."""
+    """The plant of one ``GrowthParams`` at a given age (all lengths [m], angles [rad]), still or
+    moved by a ``PlantMotion``."""
 
-    def __init__(self, params: GrowthParams, age_days: float):
+    def __init__(self, params: GrowthParams, age_days: float, motion: PlantMotion | None = None):
         self.p = params
         self.t = float(age_days)
         self.traits = _leaf_traits(params)
+        self.motion = motion
+        self.sway = None if motion is None else rotvec_to_rotmat(motion.sway)
+
+    def swayed(self, mesh: Mesh) -> Mesh:
+        """A plant part tilted by the day's sway about the stem base (unchanged for a still plant)."""
+        return mesh if self.sway is None else mesh.transformed(make_transform(self.sway, np.zeros(3)))
+
+    def swayed_geometry(self, geometry: _LeafGeometry) -> _LeafGeometry:
+        """A leaf's geometry tilted like :meth:`swayed` tilts its meshes."""
+        if self.sway is None:
+            return geometry
+        R = self.sway
+        return dataclasses.replace(
+            geometry,
+            node=R @ geometry.node,
+            petiole_axis=geometry.petiole_axis @ R.T,
+            midrib=geometry.midrib @ R.T,
+            blade=geometry.blade @ R.T,
+        )
 
     def height_at(self, age) -> np.ndarray:
         p = self.p
@@ -323,20 +396,24 @@ class _Plant:
         vertices, faces = _tube(self.axis(z), radii, sides=12)
         frac = np.concatenate([np.repeat(z / z[-1], 13), [1.0]])[:, None]
         colors = (1.0 - frac) * np.array([0.33, 0.36, 0.16]) + frac * np.array([0.30, 0.52, 0.18])
-        return _part(vertices, faces, colors, PART_STEM)
+        return self.swayed(_part(vertices, faces, colors, PART_STEM))
 
     def leaf_geometry(self, k: int, length: float) -> _LeafGeometry:
-        """Where leaf ``k`` of blade length ``length`` [m] lies: petiole axis and blade grid in frame P."""
+        """Where leaf ``k`` of blade length ``length`` [m] lies: petiole axis and blade grid in frame P,
+        turned by the day's leaf motion (the sway comes after, in :meth:`leaves`)."""
         p, tr = self.p, self.traits
         growth = length / tr.length_max[k]
         node_z = float(self.height_at(min(self.t, tr.emerge_age[k] + p.internode_days)))
-        phi = tr.azimuth[k]
+        motion = self.motion
+        # Raising the petiole and the midrib by one angle turns the leaf rigidly about its insertion.
+        lift, swing = (0.0, 0.0) if motion is None else (motion.leaf_elevation[k], motion.leaf_azimuth[k])
+        phi = tr.azimuth[k] + swing
         out = np.array([np.cos(phi), np.sin(phi), 0.0])
         side = np.array([-np.sin(phi), np.cos(phi), 0.0])
         up = np.array([0.0, 0.0, 1.0])
 
         node = self.axis(node_z) + out * float(self.stem_radius(node_z)) * 0.8
-        pe = tr.petiole_elevation[k]
+        pe = tr.petiole_elevation[k] + lift
         petiole_dir = np.cos(pe) * out + np.sin(pe) * up
         petiole_len = tr.petiole_fraction[k] * length
         s = np.linspace(0.0, 1.0, 4)
@@ -346,7 +423,7 @@ class _Plant:
         ns, nw = p.leaf_quads
         s = np.linspace(0.0, 1.0, ns + 1)[:, None]
         w = np.linspace(-1.0, 1.0, nw + 1)[None, :]
-        theta0 = tr.elevation[k] - np.radians(10.0) * growth
+        theta0 = tr.elevation[k] + lift - np.radians(10.0) * growth
         bend = max(tr.bend[k] * (0.3 + 0.7 * growth), 1e-6)
         theta = theta0 - bend * s
         # Closed-form integral of the unit tangent (cos theta, sin theta) along the bending midrib.
@@ -423,7 +500,9 @@ class _Plant:
         out = []
         for k in np.flatnonzero(lengths > 0.0):
             geometry = self.leaf_geometry(int(k), float(lengths[k]))
-            out.append((int(k), geometry, *self.leaf(int(k), geometry)))
+            # Meshed before the sway and tilted after, so that the sway moves the tissue rigidly.
+            petiole, blade = self.leaf(int(k), geometry)
+            out.append((int(k), self.swayed_geometry(geometry), self.swayed(petiole), self.swayed(blade)))
         return out
 
     def mesh(self) -> Mesh:
@@ -451,15 +530,25 @@ class _Plant:
         }
 
 
+def _capture_plant(params: GrowthParams, day_index: int) -> _Plant:
+    """The plant as captured on ``day_index``: its age that day, moved by that day's motion."""
+    return _Plant(params, capture_ages_days(params, day_index + 1)[-1], plant_motion(params, day_index))
+
+
 def plant_mesh(params: GrowthParams, day_index: int) -> Mesh:
-    """The plant, its pot and the soil on capture ``day_index`` (0-based), in the plant frame P [m]."""
+    """The plant, its pot and the soil on capture ``day_index`` (0-based), in the plant frame P [m],
+    moved by that day's ``plant_motion`` (none by default)."""
     if day_index < 0:
         raise ValueError(f"plant_mesh: day_index must be >= 0, got {day_index}")
-    return plant_mesh_at_age(params, capture_ages_days(params, day_index + 1)[-1])
+    return _capture_plant(params, day_index).mesh()
 
 
 def plant_mesh_at_age(params: GrowthParams, age_days: float) -> Mesh:
-    """The plant, its pot and the soil at any age [days] (between captures too), in the plant frame P [m]."""
+    """The plant, its pot and the soil at any age [days] (between captures too), in the plant frame P [m].
+
+    The still plant: the motion is drawn per capture day and has no value between captures, so a
+    moving plant's capture (``plant_mesh``) differs from this at its own age by that day's motion.
+    """
     return _Plant(params, age_days).mesh()
 
 
@@ -479,11 +568,12 @@ def organ_truth(params: GrowthParams, day_index: int) -> dict:
     column of the blade grid); max width is the largest distance between the w = -1 and w = +1
     vertices of one blade row (constant s); the insertion is the petiole's first axis point;
     inclination and azimuth are those of the area-weighted centroid of the leaf's faces (petiole
-    and blade) seen from the insertion. Leaves are in id order, emerged leaves only.
+    and blade) seen from the insertion. Leaves are in id order, emerged leaves only. All of it is
+    measured on the day's moved plant (``plant_motion``), like ``plant_mesh``.
     """
     if day_index < 0:
         raise ValueError(f"organ_truth: day_index must be >= 0, got {day_index}")
-    return _Plant(params, capture_ages_days(params, day_index + 1)[-1]).organ_truth()
+    return _capture_plant(params, day_index).organ_truth()
 
 
 def material_flow(
@@ -500,6 +590,9 @@ def material_flow(
     material point is a face of an organ with barycentric weights, and the same weights on the same
     face of that organ on the newer day's mesh are the same material. Faces are matched by their
     organ part (``face_part``, ``face_leaf``) and their order within it.
+
+    On a moving plant (``plant_motion``) both days are the moved plants of their own days, so the
+    flow carries the motion between the captures as well as the growth.
 
     A known simplification of the generator follows: the stem stretches uniformly with its height
     (a material point at half the height stays at half the height), while a leaf's insertion stops
