@@ -60,6 +60,21 @@ def test_consecutive_days_register_despite_growth_and_random_yaw(seed):
         assert result.candidates[0]["score"] > 0.8
 
 
+def test_the_phyllotaxis_alias_is_told_apart_by_the_leaf_bases():
+    # Seed 101, days 0 and 3 (5 days apart, 3 -> 4 leaves): turned by about the divergence angle the
+    # older leaves lie on the newer plant's next leaves, and the search and the fine step ended
+    # there, 130.4 deg off, passed with fitness 0.79. The leaf bases (where the leaves leave the
+    # stem) fit only at the right turn: measured 0.61 deg / 0.66 % of the height, fitness 0.97,
+    # leaf-base ratio 1.32; the bounds leave a 2x margin.
+    clouds = synthetic_days(101)
+    (older, T_o, height), (newer, T_n, _) = clouds[0], clouds[3]
+    result = register_pair(newer, older, CONFIG)
+    rot, t = transform_error(result.T_target_source, T_o @ invert_transform(T_n))
+    assert result.ok, result.reason
+    assert rot < 1.2 and t < 0.015 * height, (rot, t / height)
+    assert result.checks["leaf_bases"]["value"] > 1.0
+
+
 @pytest.mark.parametrize("seed", [0, 2])
 def test_ten_day_chain_within_half_a_degree_and_half_a_percent(seed):
     # 20 000 points a day with 0.5 mm noise (a rig cloud of a 7-15 cm seedling); the chain composes
@@ -150,7 +165,8 @@ def test_align_json_says_path_confidence_and_checks(days, tmp_path):
     result = json.loads(out.stdout)
     assert result["path"] == "axis"  # upright rig clouds: both stems near +z
     assert 0.0 < result["confidence"] <= 1.0
-    assert set(result["checks"]) == {"coverage", "temporal_bound", "fitness", "fine_shift", "base_offset"}
+    assert set(result["checks"]) == {"coverage", "temporal_bound", "fitness", "fine_shift", "base_offset",
+                                     "leaf_bases"}
     assert all(c["ok"] for c in result["checks"].values())
 
 

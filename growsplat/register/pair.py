@@ -6,9 +6,18 @@ plant's extra leaves have no partner and fall outside the robust kernel.
 
 A result is ``ok`` only when every check of :class:`PairChecks` holds (the coarse winner stands out
 or covers enough of the older plant, the fine step found partners for the older plant and did not
-run away from the coarse answer, the older stem base lands on the newer one); ``reason`` names the
-failed checks with their values, and ``confidence`` says how far the answer stands above the
-alternatives the search saw (see :func:`confidence`).
+run away from the coarse answer, the older stem base lands on the newer one, the older leaf bases
+fit the newer ones better than at any other turn about the stem); ``reason`` names the failed
+checks with their values, and ``confidence`` says how far the answer stands above the alternatives
+the search saw (see :func:`confidence`).
+
+Leaf bases: a plant turned by its divergence angle (about 137 deg) looks like itself one leaf
+later, and after a few days of growth the older plant's leaves fit the newer plant's next leaves
+(leaf k on leaf k + 1) about as well as their own: coverage and fitness cannot tell the two apart.
+Where the leaves leave the stem they do not: leaf k + 1 leaves the stem higher up, and the bases
+of existing leaves hardly move between captures. So the answer is compared, on the ring of older
+points just outside the stem, with every other turn about the stem (:func:`leaf_base_fit`); a
+turn whose bases fit better is refined too, and the better-fitting answer is kept.
 """
 
 from __future__ import annotations
@@ -25,11 +34,20 @@ from growsplat.register.coarse import (
     CoarseConfig,
     coarse_register,
     coarse_size,
+    coverage,
     coverage_needed,
     global_register,
     runner_up_score,
 )
-from growsplat.register.fine import GrowthModel, ICPCriteria, ICPLevel, kiss_icp, multiscale_icp
+from growsplat.register.fine import (
+    GrowthModel,
+    ICPCriteria,
+    ICPLevel,
+    PreparedTarget,
+    kiss_icp,
+    multiscale_icp,
+    with_normals,
+)
 from growsplat.register.frame import (
     GOOD_STEM_SCORE,
     PlantFrame,
@@ -43,6 +61,9 @@ from growsplat.register.methods import FINE_METHODS, LEVELLING
 from growsplat.register.result import RegistrationResult
 
 
+MIN_RING_POINTS = 30  # fewer older points about the stem than this: no leaf bases to judge by
+
+
 @dataclass(frozen=True)
 class PairChecks:
     """What a registration must satisfy to be ``ok``; lengths are fractions of the plant size.
@@ -54,7 +75,10 @@ class PairChecks:
     plant), and how far across the newer stem the moved older stem base may land (the pot stands
     where it stood). ``max_shift_files`` is the same bound for files from unrelated captures
     (levels "axis", "free", "auto"), whose stem bases and axes are fitted to partial views (the pot
-    hides the base) and whose tilt the fine step corrects.
+    hides the base) and whose tilt the fine step corrects. ``min_base_ratio``: the older leaf
+    bases' fit at the answer over their best fit at any turn about the stem at least
+    ``PairConfig.base_rival_deg`` away (:func:`leaf_base_fit`; below 1 another turn fits them
+    better: the phyllotaxis alias).
     BENCHMARKS.md has the values these were set from (right and wrong answers on trained, sampled
     and real clouds).
     """
@@ -62,6 +86,7 @@ class PairChecks:
     min_fitness: float = 0.3
     max_shift: float = 0.05
     max_shift_files: float = 0.15
+    min_base_ratio: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -95,6 +120,9 @@ class PairConfig:
     laser scan of 300k points then registers in seconds; the finest level's voxel is 1/200 of the
     plant, coarser than the downsampling); between files (levels "axis", "free", "auto") the stem
     fits that give the plant frames take at most ``frame_points``.
+    ``base_ring``: inner and outer radius about the stem [sizes] of the older points whose fit
+    tells leaf bases apart (:func:`leaf_base_fit`; inside it the stem, round and the same at every
+    turn), scored within ``base_distance`` sizes at every ``base_step_deg`` of turn.
     """
 
     coarse: CoarseConfig = field(default_factory=CoarseConfig)
@@ -111,6 +139,10 @@ class PairConfig:
     auto_max_deg: float = 40.0
     max_points: int = 40_000
     frame_points: int = 10_000
+    base_ring: tuple[float, float] = (1 / 50, 1 / 12)
+    base_distance: float = 1 / 60
+    base_step_deg: float = 5.0
+    base_rival_deg: float = 30.0
     checks: PairChecks = field(default_factory=PairChecks)
 
 
@@ -162,8 +194,62 @@ def register_in_frames(older: Cloud, newer: Cloud, frames: tuple[np.ndarray, np.
     rig = path in ("conveyor", "frame")
     dofs = ((2, 3, 4) if keep_height else (2, 3, 4, 5)) if rig else None
     fine = fine_register(older, newer, coarse.T_target_source, size, config, dofs, device)
-    checks = pair_checks(coarse, fine.T_target_source, fine.fitness, size, config, rig=rig)
+    fine, bases = with_leaf_bases(older, newer, fine, size, config, dofs, device)
+    checks = pair_checks(coarse, fine.T_target_source, fine.fitness, size, config, rig=rig, bases=bases)
     return finished(fine, coarse, checks, C_o, C_n, path, start, config.coarse.distinct_deg)
+
+
+@dataclass(frozen=True)
+class LeafBaseFit:
+    """The older leaf bases' fit (fraction of the ``points`` ring points with a newer partner) at an
+    answer and at its best rival turn about the stem (``rival_deg`` from the answer, at least
+    ``PairConfig.base_rival_deg``)."""
+
+    score: float
+    rival: float
+    rival_deg: float
+    points: int
+
+    @property
+    def ratio(self) -> float:
+        """score / rival, each counted one point up (finite, and 1 where no turn fits any point)."""
+        one = 1.0 / self.points
+        return (self.score + one) / (self.rival + one)
+
+
+def leaf_base_fit(ring: Cloud, target: PreparedTarget, T: np.ndarray, size: float, config: PairConfig,
+                  device: str) -> LeafBaseFit:
+    """The fit of the older ``ring`` points (plant frame) moved by ``T`` and then turned about the
+    newer stem (z through the origin) by every ``base_step_deg``: fraction within ``base_distance``
+    sizes of ``target`` at the answer (turn 0) and at the best turn ``base_rival_deg`` or more away."""
+    turns = np.arange(0.0, 360.0, config.base_step_deg)
+    poses = np.stack([make_transform(rot_z(np.radians(a)), np.zeros(3)) @ T for a in turns])
+    scores = coverage(ring, target, poses, config.base_distance * size, device)
+    away = np.abs((turns + 180.0) % 360.0 - 180.0) >= config.base_rival_deg
+    best = int(np.argmax(np.where(away, scores, -1.0)))
+    return LeafBaseFit(float(scores[0]), float(scores[best]), float(turns[best]), len(ring))
+
+
+def with_leaf_bases(older: Cloud, newer: Cloud, fine: RegistrationResult, size: float, config: PairConfig,
+                    dofs: tuple[int, ...] | None, device: str) -> tuple[RegistrationResult, LeafBaseFit | None]:
+    """The fine answer, or the fine step from its best rival turn when that fits the older leaf
+    bases better (the phyllotaxis alias, module docstring); with the kept answer's LeafBaseFit
+    (None when the ring holds too few points to judge: a plant without leaves yet)."""
+    radius = np.hypot(older.points[:, 0], older.points[:, 1])
+    inner, outer = config.base_ring
+    ring = older.select((radius > inner * size) & (radius < outer * size) & (older.points[:, 2] > 0.0))
+    if len(ring) < MIN_RING_POINTS:
+        return fine, None
+    voxel = config.levels[-1][0] * size
+    target = PreparedTarget(with_normals(voxel_downsample(newer, voxel), 2.5 * voxel, device), device)
+    fit = leaf_base_fit(ring, target, fine.T_target_source, size, config, device)
+    if fit.ratio < config.checks.min_base_ratio:
+        turn = make_transform(rot_z(np.radians(fit.rival_deg)), np.zeros(3))
+        other = fine_register(older, newer, turn @ fine.T_target_source, size, config, dofs, device)
+        other_fit = leaf_base_fit(ring, target, other.T_target_source, size, config, device)
+        if other_fit.score > fit.score:
+            fine, fit = other, other_fit
+    return fine, fit
 
 
 def register_free(older: Cloud, newer: Cloud, config: PairConfig, device: str, start: float) -> RegistrationResult:
@@ -263,10 +349,11 @@ def fine_register(older: Cloud, newer: Cloud, T_coarse: np.ndarray, size: float,
 
 
 def pair_checks(coarse: RegistrationResult, T_fine: np.ndarray, fitness: float, size: float,
-                config: PairConfig, rig: bool, base: bool = True) -> dict[str, dict]:
+                config: PairConfig, rig: bool, base: bool = True, bases: LeafBaseFit | None = None) -> dict[str, dict]:
     """{check: {value, limit, ok}} of a result in the plant frames (both stem bases at the origin,
     stems along z; ``base`` False: centroids at the origin, no stems, so no "base_offset");
-    ``rig``: the clouds come from one rig (PairChecks.max_shift).
+    ``rig``: the clouds come from one rig (PairChecks.max_shift); ``bases``: the answer's leaf-base
+    fit ("leaf_bases", PairChecks.min_base_ratio), None: not judged.
 
     "coverage": the coarse winner's coverage of the older plant, at least coarse.coverage_needed;
     "temporal_bound": the winner keeps the tilt and the shift within CoarseConfig's bounds.
@@ -283,6 +370,8 @@ def pair_checks(coarse: RegistrationResult, T_fine: np.ndarray, fitness: float, 
     }
     if base:
         values["base_offset"] = (np.linalg.norm(T_fine[:2, 3]) / size, limit)
+    if bases is not None:
+        values["leaf_bases"] = (bases.ratio, checks.min_base_ratio, bases.ratio >= checks.min_base_ratio)
     out = {}
     for name, (value, bound, *ok) in values.items():
         out[name] = {"value": float(value), "limit": float(bound), "ok": bool(ok[0] if ok else value <= bound)}
