@@ -210,13 +210,13 @@ def reconstruct_day(plant: Plant, k: int, out: Path, config: RunConfig, device, 
         mark_done(folder, "reconstruct", recon_key, ["splats.ply", "metrics.json"])
     elif log:
         # A resumed run's recording holds the finished days too, from their stored outputs (the
-        # training curve as its final values, which is what metrics.json keeps).
+        # training curve as metrics.json keeps it: the mean of every sync_every steps).
         log.log_views(k, training_views(plant, k, config))
         if day.points_path is not None:
             log.log_points_init(k, read_cloud(day.points_path))
-        trained = json.loads((folder / "metrics.json").read_text())["train"]
-        log.training_hook(k)(trained["iterations"] - 1, {"loss": trained["final_loss"], "psnr": trained["train_psnr_masked"],
-                                                        "gaussians": float(trained["gaussians"])})  # fmt: skip
+        hook = log.training_hook(k)
+        for step, scalars in stored_curve(json.loads((folder / "metrics.json").read_text())["train"]):
+            hook(step, scalars)
     cloud_key = fingerprint("cloud", recon_key, config.filter)
     cloud_done = is_done(folder, "cloud", cloud_key)
     splats = read_splat_ply(folder / "splats.ply") if log or not cloud_done else None
@@ -227,6 +227,17 @@ def reconstruct_day(plant: Plant, k: int, out: Path, config: RunConfig, device, 
         write_cloud_ply(folder / "cloud.ply", cloud)
         mark_done(folder, "cloud", cloud_key, ["cloud.ply"], report)
     return cloud_key
+
+
+def stored_curve(trained: dict) -> list[tuple[int, dict]]:
+    """(step, {loss, psnr, gaussians}) of a day's stored training curve (metrics.json's "train");
+    runs written before the curve was stored give their final values alone."""
+    curve = trained.get("curve")
+    if not curve:
+        return [(trained["iterations"] - 1, {"loss": trained["final_loss"], "psnr": trained["train_psnr_masked"],
+                                             "gaussians": float(trained["gaussians"])})]  # fmt: skip
+    return [(int(s), {"loss": l, "psnr": q, "gaussians": float(g)})
+            for s, l, q, g in zip(curve["step"], curve["loss"], curve["psnr"], curve["gaussians"])]
 
 
 def register_day(plant: Plant, k: int, reference: int | None, out: Path, keys: dict, config: RunConfig,

@@ -193,16 +193,18 @@ def burn_label(frame: np.ndarray, text: str) -> np.ndarray:
 def growth_video(splats_per_day_in_W: Sequence[Splats], path, cameras: Sequence[PinholeCamera],
                  labels: Sequence[str], fps: float = 30.0, device: str | torch.device | None = None,
                  background=(0.0, 0.0, 0.0)) -> None:  # fmt: skip
-    """All days in W along one orbit: day d on frames [d n / D, (d + 1) n / D), labelled."""
+    """All days in W along one orbit: day d on frames [d n / D, (d + 1) n / D) of the n orbit
+    cameras, labelled; with more days than cameras each day gets one frame (the orbit slows)."""
     days, n = len(splats_per_day_in_W), len(cameras)
     if len(labels) != days:
         raise ValueError(f"{path}: {len(labels)} labels for {days} days")
-    if not 0 < days <= n:
-        raise ValueError(f"{path}: {n} orbit frames cannot show {days} days (need 1 <= days <= frames)")
+    if days == 0 or n == 0:
+        raise ValueError(f"{path}: nothing to show ({days} days, {n} orbit frames)")
     frames = (
         burn_label(frame, label)
         for d, (splats, label) in enumerate(zip(splats_per_day_in_W, labels))
-        for frame in iter_frames(splats, cameras[d * n // days : (d + 1) * n // days], device, background)
+        for frame in iter_frames(splats, cameras[d * n // days : max((d + 1) * n // days, d * n // days + 1)],
+                                 device, background)  # fmt: skip
     )
     write_video(path, frames, fps)
 

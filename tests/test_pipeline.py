@@ -239,6 +239,12 @@ def test_rerun_recording_holds_the_entity_tree(plant, finished, tmp_path, resume
                      "/traits/total_leaf_area_cm2", "/traits/leaf_area_cm2/1", "/world/interpolated"):  # fmt: skip
         assert expected in paths, (expected, sorted(paths))
     assert {"day", "iteration", "time"} <= {c.name for c in schema.index_columns()}
+    # the training curves: every step live, every stored sync_every-step mean when resumed
+    chunks = RrdReader(recording).store().stream().to_chunks()
+    rows = sum(c.num_rows for c in chunks if c.entity_path == "/train/loss")
+    trained = [json.loads((out / r.date / "metrics.json").read_text())["train"] for r in finished[1]]
+    expected = sum(len(m["curve"]["step"]) if resumed else m["iterations"] for m in trained)
+    assert rows == expected and all(len(m["curve"]["step"]) > 1 for m in trained), (rows, expected)
 
 
 def test_rerun_resumes_without_redoing_finished_stages(plant, finished, monkeypatch):

@@ -165,8 +165,14 @@ def test_growth_video_shows_each_day_on_its_orbit_segment_with_its_label(tmp_pat
         assert count > 4 and abs(x - 47.5) < 1.0 and abs(y - 31.5) < 1.0
         label = frame[:20, :60].astype(int)
         assert (label.min(axis=2) > 180).sum() > 10, "no white label text in the top-left corner"
-    with pytest.raises(ValueError, match="cannot show"):
-        growth_video(days * 4, path, cams, ["d"] * 8)
+    # more days than orbit frames (a long series, a short orbit): one frame a day, in day order
+    growth_video(days * 4, path, cams, [f"d{d}" for d in range(8)], fps=6, device="cpu")
+    frames, _ = read_video(path)
+    assert len(frames) == 8
+    for i, frame in enumerate(frames):
+        assert colour_centroid(frame, i % 2)[2] > 4
+    with pytest.raises(ValueError, match="nothing to show"):
+        growth_video([], path, cams, [])
 
 
 def test_orbit_video_writes_one_frame_per_camera(tmp_path):

@@ -138,6 +138,7 @@ def train(
     pending: list[tuple[int, torch.Tensor, torch.Tensor]] = []
     order: list[int] = []
     recent_losses: list[float] = []
+    curve: dict[str, list] = {"step": [], "loss": [], "psnr": [], "gaussians": []}
     for step in range(config.iterations):
         if not order:
             order = torch.randperm(len(views), generator=generator).tolist()
@@ -177,6 +178,8 @@ def train(
                 for (s, _, _), (l, p) in zip(pending, values):
                     log(s, {"loss": float(l), "psnr": float(p), "gaussians": float(n_gaussians)}, None)
             recent_losses = values[:, 0].tolist()
+            for name, value in zip(curve, (step, float(values[:, 0].mean()), float(values[:, 1].mean()), n_gaussians)):
+                curve[name].append(value)
             if bar:
                 bar.set_postfix(loss=f"{values[:, 0].mean():.4f}", psnr=f"{values[:, 1].mean():.2f}", gaussians=n_gaussians)
                 bar.update(len(pending))
@@ -197,6 +200,7 @@ def train(
         "background": list(bg_rgb),
         "seconds": seconds,
         "seconds_per_iteration": seconds / config.iterations,
+        "curve": curve,
         "config": asdict(config),
     }
     return TrainResult(splats, metrics, lighting, bg_rgb)
