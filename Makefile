@@ -13,8 +13,10 @@ TORCH  := torch==2.13.0
 demo: $(STAMP)
 	$(VENV)/bin/growsplat demo
 
+# One worker process per core, up to four (tests/conftest.py keeps the tests of one expensive
+# fixture together): the heavy tests run side by side on a two-core CI machine.
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --maxprocesses 4 --dist loadgroup
 
 setup: $(STAMP)
 

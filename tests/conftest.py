@@ -22,6 +22,19 @@ SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 torch.set_num_threads(1)
 
 
+# `make test` spreads the tests over one worker process per core (pytest-xdist, --dist loadgroup).
+# Tests that share an expensive module fixture (a whole pipeline run, a batch's reference runs)
+# stay on one worker, so that the fixture is built once; every other test goes where there is room.
+SHARED_FIXTURES = ("finished", "references", "tracked", "views", "synthetic")
+
+
+def pytest_collection_modifyitems(items) -> None:
+    for item in items:
+        shared = [name for name in SHARED_FIXTURES if name in getattr(item, "fixturenames", ())]
+        if shared:
+            item.add_marker(pytest.mark.xdist_group(f"{item.module.__name__}:{shared[0]}"))
+
+
 @pytest.fixture
 def shared_data() -> Path:
     """../shared/data beside the checkout; the test is skipped when it is absent."""
