@@ -12,7 +12,7 @@ from growsplat.geometry import look_at
 from growsplat.io.splat_ply import read_splat_ply, write_splat_ply
 from growsplat.raster import rasterize
 from growsplat.recon.config import ReconConfig
-from growsplat.recon.evaluate import psnr, ssim
+from growsplat.recon.evaluate import psnr, ssim, view_scores
 from growsplat.recon.init import (
     InitError,
     colours_from_views,
@@ -59,6 +59,24 @@ def test_ssim_map_matches_a_direct_window_computation():
         assert float(same[row, col]) == pytest.approx(expected, abs=1e-5)  # interior: padding unseen
     assert float(ssim(a, a)) == pytest.approx(1.0, abs=1e-6)
     assert float(ssim(a, b)) < 0.99
+
+
+def test_exposure_matched_psnr_scores_a_darker_camera_as_its_render():
+    # A held-out photo 0.6x as bright with a colour cast: the plain masked PSNR pays for the
+    # exposure, the matched one only for the noise; the gain and bias written out per channel.
+    rng = np.random.default_rng(0)
+    render = rng.uniform(0.2, 0.9, (24, 32, 3))
+    mask = np.zeros((24, 32), bool)
+    mask[4:20, 6:26] = True
+    gain, bias = np.array([0.6, 0.55, 0.65]), np.array([0.02, 0.0, 0.04])
+    photo = np.clip(gain * render + bias + rng.normal(0, 0.01, render.shape), 0, 1)
+    t = lambda a: torch.from_numpy(a.astype(np.float32))  # noqa: E731
+    scores = view_scores("cam", t(render), t(photo), torch.from_numpy(mask), torch.zeros(3))
+    r, q = render[mask], photo[mask]
+    fitted = np.stack([np.polyval(np.polyfit(r[:, c], q[:, c], 1), r[:, c]) for c in range(3)], axis=1)
+    expected = -10 * np.log10(np.mean((fitted - q) ** 2))
+    assert abs(scores.psnr_masked_exposure - expected) < 0.01, (scores.psnr_masked_exposure, expected)
+    assert scores.psnr_masked < 15.0 < 35.0 < scores.psnr_masked_exposure, scores
 
 
 def test_masked_losses_ignore_pixels_outside_the_mask():

@@ -49,6 +49,7 @@ from growsplat.synthetic import (  # noqa: E402
     plant_height_m,
     plant_mesh,
 )
+from growsplat.synthetic.realism import REALISM, with_motion  # noqa: E402
 
 
 def plant_centroid(mesh) -> np.ndarray:
@@ -59,9 +60,10 @@ def plant_centroid(mesh) -> np.ndarray:
     return (areas[:, None] * centres).sum(axis=0) / areas.sum()
 
 
-def sampled_days(seed: int, days: int, points: int, noise_m: float, outliers: float):
-    """(clouds in their rig frames, T_rig_plant per day, plant height [m], centroid in P per day)."""
-    params = GrowthParams(seed=seed)
+def sampled_days(seed: int, days: int, points: int, noise_m: float, outliers: float, motion: str = "none"):
+    """(clouds in their rig frames, T_rig_plant per day, plant height [m], centroid in P per day);
+    the plant moves between days as the realism preset ``motion`` says (leaf angles, sway)."""
+    params = with_motion(GrowthParams(seed=seed), REALISM[motion])
     config = SyntheticConfig(growth=params, points_per_day=points, point_noise_m=noise_m, outlier_fraction=outliers)
     clouds, poses, heights, centroids = [], [], [], []
     for d in range(days):
@@ -120,7 +122,7 @@ def evaluate(seed: int, args: argparse.Namespace) -> dict | None:
             return None
     else:
         clouds, poses, heights, centroids = sampled_days(seed, args.days, args.points, args.noise_mm / 1000.0,
-                                                         args.outliers)
+                                                         args.outliers, args.motion)
     keep = [d for d in range(len(clouds)) if d not in set(args.skip)]
     config = PairConfig(fine=args.fine, level=args.level, color_weight=args.color_weight, **args.pair)
     start = time.perf_counter()
@@ -180,6 +182,8 @@ def main() -> None:
     parser.add_argument("--points", type=int, default=10000, help="sampled: points per day")
     parser.add_argument("--noise-mm", type=float, default=1.0, help="sampled: Gaussian point noise [mm]")
     parser.add_argument("--outliers", type=float, default=0.01, help="sampled: outlier fraction")
+    parser.add_argument("--motion", choices=tuple(REALISM), default="none",
+                        help="sampled: the plant moves between days as this realism preset says (leaf angles, sway)")
     parser.add_argument("--res", type=int, nargs=2, default=(320, 256), metavar=("W", "H"),
                         help="trained: image size [px]")
     parser.add_argument("--steps", type=int, default=1500, help="trained: training iterations")

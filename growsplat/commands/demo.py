@@ -49,14 +49,17 @@ def add_parser(subparsers) -> None:
 
 
 def ensure_plant(folder: Path, size: DemoSize, device) -> Path:
-    """The demo plant in ``folder``, generated unless a matching one is already there."""
-    from growsplat.synthetic import generate
+    """The demo plant in ``folder`` (captured as realism.DEFAULT_REALISM says: exposure, noise, mask
+    errors, calibration drift, leaf motion), generated unless a matching one is already there."""
+    from growsplat.synthetic import SyntheticConfig, generate
+    from growsplat.synthetic.realism import DEFAULT_REALISM, REALISM
 
     truth = folder / "ground_truth.json"
     if truth.is_file():
         meta = json.loads(truth.read_text())
         if meta.get("seed") == SEED and meta.get("image_size") == [size.width_px, size.height_px] \
-                and len(meta.get("days", [])) == size.days:  # fmt: skip
+                and len(meta.get("days", [])) == size.days \
+                and meta.get("realism", {}).get("preset", "none") == DEFAULT_REALISM:  # fmt: skip
             return folder
     # A demo killed while generating leaves the generator's folders without ground_truth.json (it is
     # written last): the plant is regenerated over them, as over an earlier demo's of another size.
@@ -64,14 +67,17 @@ def ensure_plant(folder: Path, size: DemoSize, device) -> Path:
 
     ours = folder.is_dir() and all(p.name == "calibration" or is_date(p.name) or p.name.startswith((".", "ground_truth"))
                                    for p in folder.iterdir())  # fmt: skip
-    print(f"generating the synthetic plant in {folder} ({size.days} days, {size.width_px}x{size.height_px} px)")
-    return generate(folder, size.days, size.width_px, size.height_px, SEED, device, overwrite=truth.is_file() or ours,
+    print(f"generating the synthetic plant in {folder} ({size.days} days, {size.width_px}x{size.height_px} px, "
+          f"realism {DEFAULT_REALISM})")
+    return generate(folder, size.days, size.width_px, size.height_px, SEED, device,
+                    SyntheticConfig(realism=REALISM[DEFAULT_REALISM]), overwrite=truth.is_file() or ours,
                     progress=True)  # fmt: skip
 
 
-def compare_with_truth(plant: Path, run_dir: Path, records) -> None:
-    """Print each registered pair's error, each growth field's end-point error and each day's leaf
-    count and leaf area against the generator's ground truth."""
+def compare_with_truth(plant: Path, run_dir: Path, records, interpolation: bool = True) -> dict:
+    """Print each registered pair's error, each growth field's end-point error, the interpolation
+    check and each day's leaf count and leaf area against the generator's ground truth; returns the
+    figures ({"registration", "growth", "traits"}: lists of per-pair and per-day dicts)."""
     import numpy as np
 
     from growsplat.deform import DeformationField
@@ -80,6 +86,7 @@ def compare_with_truth(plant: Path, run_dir: Path, records) -> None:
     from growsplat.synthetic.dataset import read_flow, read_ground_truth
 
     truth = {d.date: d for d in read_ground_truth(plant)}
+    figures = {"registration": [], "growth": [], "traits": []}
     print("\nregistration vs the synthetic ground truth:")
     for r in records:
         if r.T_prev_k is None or r.registered_to is None:
@@ -87,6 +94,8 @@ def compare_with_truth(plant: Path, run_dir: Path, records) -> None:
         T_true = truth[r.registered_to].T_rig_plant @ invert_transform(truth[r.date].T_rig_plant)
         rot_deg, trans_m = transform_error(np.asarray(r.T_prev_k), T_true)
         height = truth[r.date].plant_height_m
+        figures["registration"].append({"date": r.date, "to": r.registered_to, "ok": r.status == "ok",
+                                        "rotation_deg": rot_deg, "translation_pct": 100 * trans_m / height})
         print(f"  {r.date} -> {r.registered_to}: rotation {rot_deg:.2f} deg, translation {trans_m * 1e3:.2f} mm "
               f"({100 * trans_m / height:.2f}% of the plant height)")  # fmt: skip
     print("\ngrowth vs the synthetic ground truth (the older day's material points carried to the newer):")
@@ -101,24 +110,32 @@ def compare_with_truth(plant: Path, run_dir: Path, records) -> None:
         field = DeformationField.load(run_dir / r.date / "deformation.npz")
         grown, rigid = (float(np.linalg.norm(p - goal, axis=1).mean()) for p in (field.apply(start), start))
         height = truth[r.date].plant_height_m
+        figures["growth"].append({"date": r.date, "from": r.growth_from, "epe_pct": 100 * grown / height,
+                                  "rigid_pct": 100 * rigid / height})
         print(f"  {r.growth_from} -> {r.date}: mean end-point error {grown * 1e3:.2f} mm "
               f"({100 * grown / height:.2f}% of the plant height; the rigid pose alone {rigid * 1e3:.2f} mm)")
-    interpolation_check(run_dir, records, truth, GrowthParams(seed=SEED))
+    if interpolation:
+        interpolation_check(run_dir, records, truth, GrowthParams(seed=SEED))
     print("\ntraits vs the synthetic ground truth:")
     for r in records:
         if r.leaf_count is not None:
             true = truth[r.date]
+            figures["traits"].append({"date": r.date, "leaf_count": r.leaf_count, "true_leaf_count": true.leaf_count,
+                                      "leaf_area_cm2": r.total_leaf_area_m2 * 1e4,
+                                      "true_leaf_area_cm2": true.leaf_area_m2 * 1e4})
             print(f"  {r.date}: {r.leaf_count} leaves (truth {true.leaf_count}), leaf area "
                   f"{r.total_leaf_area_m2 * 1e4:.1f} cm2 (truth {true.leaf_area_m2 * 1e4:.1f})")  # fmt: skip
         elif r.traits_error:
             print(f"  {r.date}: no traits: {r.traits_error}")
+    return figures
 
 
 def interpolation_check(run_dir: Path, records, truth: dict, params) -> None:
     """Print, for each pair of registered days, how far the plant interpolated at the middle of the
     gap (growsplat.interp) lies from the generator's plant (``params``) at that age, and how far
     each of the two captured days does: the symmetric Chamfer distance of the filtered clouds to the
-    true surface."""
+    true surface. The plant between captures is the generator's still plant (plant_mesh_at_age): the
+    captured days' leaf motion (a few degrees) is part of what the check measures."""
     import numpy as np
 
     from growsplat.geometry import transform_points
@@ -170,10 +187,17 @@ def run(args) -> int:
         print(f"growsplat demo: {e}", file=sys.stderr)
         return 1
     code, records = execute(plant, args.out / "run", config, args)
-    if records:
-        compare_with_truth(plant, args.out / "run", records)
-        print(f"\nlook at: {args.out / 'run' / 'growth.mp4'} (the plant growing), "
-              f"{args.out / 'run' / 'metrics.png'}, {args.out / 'run' / 'traits.png'}, "
-              f"{args.out / 'run' / '<date>' / 'orbit.mp4'}, "
-              f"and the recording: rerun {args.out / 'run' / 'run.rrd'}")  # fmt: skip
-    return code
+    if not records:
+        return code
+    compare_with_truth(plant, args.out / "run", records)
+    failed = [r.date for r in records if r.status != "ok"]
+    if failed:
+        # The demo's capture is as hard as a real rig's (leaf motion, mask errors): a day can fail
+        # there as it would on real data, and the demo shows it rather than ending in an error.
+        print(f"\n{len(failed)} of {len(records)} days failed ({', '.join(failed)}; why: above and in "
+              f"{args.out / 'run' / 'summary.json'}); the run went on from the last good day")  # fmt: skip
+    print(f"\nlook at: {args.out / 'run' / 'growth.mp4'} (the plant growing), "
+          f"{args.out / 'run' / 'metrics.png'}, {args.out / 'run' / 'traits.png'}, "
+          f"{args.out / 'run' / '<date>' / 'orbit.mp4'}, "
+          f"and the recording: rerun {args.out / 'run' / 'run.rrd'}")  # fmt: skip
+    return 0

@@ -4,6 +4,11 @@
 - Full: over the whole image, the reference being the photo with everything outside the mask
   replaced by the render background, so that stray opacity outside the plant (floaters) costs.
   Views without a mask (e.g. LLFF) compare the raw photo, and both figures coincide.
+- Exposure-matched (``psnr_masked_exposure``): the masked PSNR after the per-channel gain and
+  bias that best map the render onto the photo (least squares over the mask). A held-out camera's
+  exposure and white balance are unknown to the splats (the lighting factor is learned per training
+  image), so a darker held-out camera costs the plain figure however good the splats are; this one
+  scores what the splats can know.
 PSNR = -10 log10(MSE) for images in 0..1 (MSE over pixels and channels). SSIM uses the 11 x 11
 Gaussian window on the windows fully inside the image (as torchmetrics / skimage evaluate), averaged
 over the mask's pixels for the masked figure.
@@ -32,6 +37,7 @@ class ViewScores:
     ssim_masked: float
     psnr_full: float
     ssim_full: float
+    psnr_masked_exposure: float
 
 
 def psnr(render: torch.Tensor, reference: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
@@ -46,6 +52,21 @@ def ssim(render: torch.Tensor, reference: torch.Tensor, mask: torch.Tensor | Non
     return masked_mean(values, None if mask is None else crop_valid(mask))
 
 
+def exposure_matched(render: torch.Tensor, reference: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """``render`` (H, W, 3) under the per-channel gain g and bias b minimising the squared error
+    to ``reference`` over ``mask`` (all pixels when None): per channel, g = cov(r, p) / var(r),
+    b = mean(p) - g mean(r)."""
+    pick = (lambda x: x.reshape(-1, 3)) if mask is None else (lambda x: x[mask])  # noqa: E731
+    r, p = pick(render), pick(reference)
+    if len(r) == 0:
+        return render
+    r_mean, p_mean = r.mean(0), p.mean(0)
+    variance = (r - r_mean).square().mean(0)
+    gain = torch.where(variance > 1e-12, ((r - r_mean) * (p - p_mean)).mean(0) / variance.clamp_min(1e-12),
+                       torch.ones_like(variance))
+    return gain * render + (p_mean - gain * r_mean)
+
+
 def composite_reference(image: torch.Tensor, mask: torch.Tensor | None, background: torch.Tensor) -> torch.Tensor:
     """The photo with the pixels outside ``mask`` set to ``background`` (what a perfect render shows)."""
     if mask is None:
@@ -55,7 +76,8 @@ def composite_reference(image: torch.Tensor, mask: torch.Tensor | None, backgrou
 
 def view_scores(name: str, render: torch.Tensor, image: torch.Tensor, mask: torch.Tensor | None,
                 background: torch.Tensor) -> ViewScores:  # fmt: skip
-    """Masked and full-image PSNR / SSIM of one render against its photo."""
+    """Masked and full-image PSNR / SSIM of one render against its photo, and the exposure-matched
+    masked PSNR."""
     reference = composite_reference(image, mask, background)
     return ViewScores(
         name=name,
@@ -63,6 +85,7 @@ def view_scores(name: str, render: torch.Tensor, image: torch.Tensor, mask: torc
         ssim_masked=float(ssim(render, reference, mask)),
         psnr_full=float(psnr(render, reference)),
         ssim_full=float(ssim(render, reference)),
+        psnr_masked_exposure=float(psnr(exposure_matched(render, reference, mask), reference, mask)),
     )
 
 
@@ -74,7 +97,7 @@ class Evaluation:
 
     def mean(self) -> dict[str, float]:
         """Mean of each metric over the views (NaN when there are none)."""
-        keys = ("psnr_masked", "ssim_masked", "psnr_full", "ssim_full")
+        keys = ("psnr_masked", "ssim_masked", "psnr_full", "ssim_full", "psnr_masked_exposure")
         if not self.views:
             return {k: math.nan for k in keys}
         return {k: sum(getattr(v, k) for v in self.views) / len(self.views) for k in keys}
