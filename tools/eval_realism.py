@@ -30,10 +30,7 @@ sys.path.insert(0, str(ROOT))
 
 from growsplat.commands.demo import compare_with_truth  # noqa: E402
 from growsplat.config import apply_overrides  # noqa: E402
-from growsplat.data import load_plant  # noqa: E402
-from growsplat.io.splat_ply import read_splat_ply  # noqa: E402
-from growsplat.pipeline import RunConfig, holdout_cameras, run, training_views  # noqa: E402
-from growsplat.recon.evaluate import evaluate as score_views  # noqa: E402
+from growsplat.pipeline import RunConfig, run  # noqa: E402
 from growsplat.synthetic import SyntheticConfig, generate  # noqa: E402
 from growsplat.synthetic.realism import REALISM  # noqa: E402
 
@@ -58,25 +55,14 @@ def evaluate(seed: int, level: str, lighting: bool, args: argparse.Namespace) ->
     })  # fmt: skip
     records = run(plant, out, config, args.device, None, progress=False)
     figures = compare_with_truth(plant, out, records, interpolation=False)
+    heldout = []
+    for r in records:
+        metrics = out / r.date / "metrics.json"
+        if metrics.is_file():
+            means = {k: v for k, v in json.loads(metrics.read_text()).get("heldout", {}).items() if k != "views"}
+            heldout.append({"date": r.date, **means})
     return {"seed": seed, "level": level, "lighting": lighting, "status": [r.status for r in records],
-            "heldout": heldout_scores(plant, out, config, args.device), **figures}
-
-
-def heldout_scores(plant_dir: Path, out: Path, config: RunConfig, device: str) -> list[dict]:
-    """Each trained day's held-out scores, the exposure-matched PSNR among them (recon.evaluate),
-    scored again from the stored splats so that runs trained before that figure existed have it."""
-    plant = load_plant(plant_dir, strict=False)
-    holdout = holdout_cameras(plant, config)
-    scores = []
-    for k, day in enumerate(plant.days):
-        splats, metrics = out / day.date / "splats.ply", out / day.date / "metrics.json"
-        if not splats.is_file():
-            continue
-        views = [v for v in training_views(plant, k, config) if v.name in holdout]
-        background = json.loads(metrics.read_text())["train"]["background"]
-        mean = score_views(read_splat_ply(splats, device), views, background).mean()
-        scores.append({"date": day.date, **mean})
-    return scores
+            "heldout": heldout, **figures}
 
 
 def summary(rows: list[dict]) -> dict:
@@ -94,7 +80,11 @@ def summary(rows: list[dict]) -> dict:
             right = [p for p in passed if p not in wrong]
             traits = [t for r in group for t in r["traits"]]
             heldout = [h for r in group for h in r["heldout"]]
-            mean = lambda key: float(np.mean([h[key] for h in heldout])) if heldout else None  # noqa: E731
+
+            def mean(key: str) -> float | None:
+                values = [h[key] for h in heldout if key in h]  # runs trained before a figure existed lack it
+                return float(np.mean(values)) if values else None
+
             out[f"{level}, lighting {'on' if lighting else 'off'}"] = {
                 "heldout_psnr_masked_db": mean("psnr_masked"),
                 "heldout_psnr_masked_exposure_db": mean("psnr_masked_exposure"),

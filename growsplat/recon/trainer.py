@@ -178,8 +178,10 @@ def train(
                 for (s, _, _), (l, p) in zip(pending, values):
                     log(s, {"loss": float(l), "psnr": float(p), "gaussians": float(n_gaussians)}, None)
             recent_losses = values[:, 0].tolist()
-            for name, value in zip(curve, (step, float(values[:, 0].mean()), float(values[:, 1].mean()), n_gaussians)):
-                curve[name].append(value)
+            curve["step"].append(step)
+            curve["loss"].append(float(values[:, 0].mean()))
+            curve["psnr"].append(float(values[:, 1].mean()))
+            curve["gaussians"].append(n_gaussians)
             if bar:
                 bar.set_postfix(loss=f"{values[:, 0].mean():.4f}", psnr=f"{values[:, 1].mean():.2f}", gaussians=n_gaussians)
                 bar.update(len(pending))

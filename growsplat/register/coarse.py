@@ -136,10 +136,10 @@ def feature_hypotheses(moving: Cloud, fixed: Cloud, voxel: float, iterations: in
     return [np.asarray(ransac.transformation), np.asarray(fgr.transformation)]
 
 
-def coverage(moving: Cloud, fixed: PreparedTarget, poses: np.ndarray, radius: float, device: str = "cpu") -> np.ndarray:
-    """Growth-tolerant score per pose: fraction of ``moving`` points within ``radius`` of ``fixed``."""
-    return np.array([r.fitness for r in icp_batch(moving, fixed, poses, radius, criteria=ICPCriteria(max_iteration=0),
-                                                  device=device)])
+def coverage(moving: Cloud, fixed: PreparedTarget, poses: np.ndarray, radius: float) -> np.ndarray:
+    """Growth-tolerant score per pose: fraction of ``moving`` points within ``radius`` of ``fixed``
+    (on ``fixed``'s device)."""
+    return np.array([r.fitness for r in icp_batch(moving, fixed, poses, radius, criteria=ICPCriteria(max_iteration=0))])
 
 
 def distinct_best(poses: np.ndarray, scores: np.ndarray, keep: int, distinct_deg: float) -> list[int]:

@@ -217,14 +217,13 @@ class LeafBaseFit:
         return (self.score + one) / (self.rival + one)
 
 
-def leaf_base_fit(ring: Cloud, target: PreparedTarget, T: np.ndarray, size: float, config: PairConfig,
-                  device: str) -> LeafBaseFit:
+def leaf_base_fit(ring: Cloud, target: PreparedTarget, T: np.ndarray, size: float, config: PairConfig) -> LeafBaseFit:
     """The fit of the older ``ring`` points (plant frame) moved by ``T`` and then turned about the
     newer stem (z through the origin) by every ``base_step_deg``: fraction within ``base_distance``
     sizes of ``target`` at the answer (turn 0) and at the best turn ``base_rival_deg`` or more away."""
     turns = np.arange(0.0, 360.0, config.base_step_deg)
     poses = np.stack([make_transform(rot_z(np.radians(a)), np.zeros(3)) @ T for a in turns])
-    scores = coverage(ring, target, poses, config.base_distance * size, device)
+    scores = coverage(ring, target, poses, config.base_distance * size)
     away = np.abs((turns + 180.0) % 360.0 - 180.0) >= config.base_rival_deg
     best = int(np.argmax(np.where(away, scores, -1.0)))
     return LeafBaseFit(float(scores[0]), float(scores[best]), float(turns[best]), len(ring))
@@ -242,11 +241,11 @@ def with_leaf_bases(older: Cloud, newer: Cloud, fine: RegistrationResult, size: 
         return fine, None
     voxel = config.levels[-1][0] * size
     target = PreparedTarget(with_normals(voxel_downsample(newer, voxel), 2.5 * voxel, device), device)
-    fit = leaf_base_fit(ring, target, fine.T_target_source, size, config, device)
+    fit = leaf_base_fit(ring, target, fine.T_target_source, size, config)
     if fit.ratio < config.checks.min_base_ratio:
         turn = make_transform(rot_z(np.radians(fit.rival_deg)), np.zeros(3))
         other = fine_register(older, newer, turn @ fine.T_target_source, size, config, dofs, device)
-        other_fit = leaf_base_fit(ring, target, other.T_target_source, size, config, device)
+        other_fit = leaf_base_fit(ring, target, other.T_target_source, size, config)
         if other_fit.score > fit.score:
             fine, fit = other, other_fit
     return fine, fit
