@@ -118,6 +118,13 @@ def rot_z(angle_rad: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def twist_about_z(R: np.ndarray) -> float:
+    """The turn [rad] about +z in the swing-twist split R = S Rz(turn), S about a horizontal axis
+    (a tilt): 2 atan2(q_z, q_w) of R's quaternion (exact, since the tilt adds nothing to q_w, q_z)."""
+    q = rotmat_to_quat(R)
+    return float(2.0 * np.arctan2(q[3], q[0]))
+
+
 def rotvec_to_rotmat(v: np.ndarray) -> np.ndarray:
     """Rodrigues' formula: rotation of |v| radians about v/|v|, R = I + sin(t) K + (1 - cos(t)) K^2."""
     v = np.asarray(v, dtype=np.float64)

@@ -29,10 +29,13 @@ from growsplat.synthetic import (
     Realism,
     Shading,
     SyntheticConfig,
+    capture_ages_days,
     generate,
     make_rig,
+    motion_yaw,
     organ_truth,
     plant_mesh,
+    plant_mesh_at_age,
     read_ground_truth,
     read_mesh_ply,
     render_day,
@@ -358,6 +361,30 @@ def test_a_moving_plants_ground_truth_is_exact(folders):
         for i in np.unique(organ[organ >= 0]):
             distance = _distance_to_surface(scene.select_faces(scene.face_organ() == i), cloud.points[organ == i])
             assert distance.max() < 6 * SyntheticConfig().point_noise_m
+
+
+def test_the_rigid_part_of_a_days_motion_is_the_best_rotation_about_the_stem_base(folders):
+    """motion_yaw_deg against scipy's weighted Kabsch (Rotation.align_vectors) of the still plant's
+    face centroids onto the moved plant's, its turn about z read from scipy's quaternion."""
+    truth = read_ground_truth(folders["real"])
+    growth = _growth(folders["real"])
+    ages = capture_ages_days(growth, DAYS)
+    for day in truth:
+        moved = plant_mesh(growth, day.day_index).plant_only()
+        still = plant_mesh_at_age(growth, ages[day.day_index]).plant_only()
+        R, _ = Rotation.align_vectors(moved.vertices[moved.faces].mean(axis=1), still.vertices[still.faces].mean(axis=1),
+                                      weights=still.face_areas())  # fmt: skip
+        x, y, z, w = R.as_quat()
+        assert day.motion_yaw_deg == pytest.approx(np.degrees(2 * np.arctan2(z, w)), abs=1e-6)
+        turn = Rotation.from_euler("z", day.motion_yaw_deg, degrees=True).as_matrix()
+        np.testing.assert_allclose(day.T_rig_stance, day.T_rig_plant @ make_transform(turn, np.zeros(3)), atol=1e-12)
+    assert max(abs(day.motion_yaw_deg) for day in truth) > 0.3
+    # A sway alone tilts about the base and turns nothing; a still plant stands where its pot does.
+    swaying = dataclasses.replace(_growth(folders["real"]), leaf_motion_deg=0.0)
+    assert all(abs(motion_yaw(swaying, d)) < 1e-9 for d in range(DAYS))
+    for day in read_ground_truth(folders["none"]):
+        assert day.motion_yaw_deg == 0.0
+        np.testing.assert_array_equal(day.T_rig_stance, day.T_rig_plant)
 
 
 def test_hard_has_one_badly_exposed_camera_a_day_and_neighbouring_leaves(folders):

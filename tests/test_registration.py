@@ -22,7 +22,17 @@ from growsplat.register.coarse import CoarseConfig
 from growsplat.register.frame import plant_frame, stem_frame_near
 from growsplat.register.pair import PairConfig, register_pair
 from growsplat.register.sequence import register_sequence, write_transforms
-from growsplat.synthetic import GrowthParams, SyntheticConfig, day_point_cloud, placement, plant_height_m, plant_mesh
+from growsplat.synthetic import (
+    REALISM,
+    GrowthParams,
+    SyntheticConfig,
+    day_point_cloud,
+    motion_yaw,
+    placement,
+    plant_height_m,
+    plant_mesh,
+)
+from growsplat.synthetic.realism import with_motion
 
 CONFIG = PairConfig()
 
@@ -73,6 +83,27 @@ def test_the_phyllotaxis_alias_is_told_apart_by_the_leaf_bases():
     assert result.ok, result.reason
     assert rot < 1.2 and t < 0.015 * height, (rot, t / height)
     assert result.checks["leaf_bases"]["value"] > 1.0
+
+
+def test_a_moving_plant_registers_where_the_plant_stands():
+    # Seed 101 with realism real's motion (each leaf turned by its own few degrees a day, a sway),
+    # days 1 -> 2: the leaves' mean turn moves the plant 2.2 deg about its stem against its pot, and
+    # the pot is not in the clouds, so the answer is the plant's turn (GroundTruthDay.T_rig_stance):
+    # measured 0.39 deg / 0.27 % of the height from it (2.57 deg from the pot's); 2x margin.
+    params = with_motion(GrowthParams(seed=101), REALISM["real"])
+    config = SyntheticConfig(growth=params, points_per_day=3000, point_noise_m=0.0005)
+    days = []
+    for d in (1, 2):
+        mesh, T = plant_mesh(params, d), placement(params, d)
+        pts, colors = day_point_cloud(mesh.transformed(T), config, np.random.default_rng(10 + d))
+        stance = T @ make_transform(rot_z(motion_yaw(params, d)), np.zeros(3))
+        days.append((Cloud(pts.astype(np.float64), colors.astype(np.float64)), stance, plant_height_m(mesh)))
+    (older, S_o, _), (newer, S_n, height) = days
+    assert abs(np.degrees(motion_yaw(params, 2) - motion_yaw(params, 1))) > 2.0
+    result = register_pair(newer, older, CONFIG)
+    rot, t = transform_error(result.T_target_source, S_o @ invert_transform(S_n))
+    assert result.ok, result.reason
+    assert rot < 0.8 and t < 0.006 * height, (rot, t / height)
 
 
 @pytest.mark.parametrize("seed", [0, 2])

@@ -14,7 +14,9 @@ back to the first day. Per pair and for the chain: the rotation error [deg] and 
 newer plant's centroid (the area-weighted centroid of the true plant surface moved by the estimate
 and by the truth) [% of the newer day's true plant height], the result's ``ok`` and confidence. A
 pair reported ``ok`` but off by more than ``--wrong-deg`` or ``--wrong-pct`` counts as a wrong
-answer passed as right (target: none); ``--skip`` drops days (1-based day indices after the first)
+answer passed as right (target: none). On a moving plant (``--realism``) the truth is where the
+plant itself stands (GroundTruthDay.T_rig_stance: the pot turned by the day's motion_yaw, the rigid
+part of the leaves' and the sway's motion); the errors against the pot alone are reported beside; ``--skip`` drops days (1-based day indices after the first)
 so longer gaps are tested. Prints a table; ``--out`` writes the figures as JSON.
 
     .venv/bin/python tools/eval_registration.py --seeds 0 1 2 --days 10 --points 10000 --noise-mm 1
@@ -37,7 +39,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from growsplat.cloud import Cloud  # noqa: E402
-from growsplat.geometry import invert_transform, transform_error, transform_points  # noqa: E402
+from growsplat.geometry import invert_transform, make_transform, rot_z, transform_error, transform_points  # noqa: E402
 from growsplat.register.methods import FINE_METHODS, LEVELLING  # noqa: E402
 from growsplat.register.pair import PairConfig  # noqa: E402
 from growsplat.register.sequence import register_sequence  # noqa: E402
@@ -45,10 +47,13 @@ from growsplat.synthetic import (  # noqa: E402
     GrowthParams,
     SyntheticConfig,
     day_point_cloud,
+    motion_yaw,
+    organ_truth,
     placement,
     plant_height_m,
     plant_mesh,
 )
+from growsplat.synthetic.plant import plant_motion  # noqa: E402
 from growsplat.synthetic.realism import REALISM, with_motion  # noqa: E402
 
 
@@ -61,8 +66,9 @@ def plant_centroid(mesh) -> np.ndarray:
 
 
 def sampled_days(seed: int, days: int, points: int, noise_m: float, outliers: float, motion: str = "none"):
-    """(clouds in their rig frames, T_rig_plant per day, plant height [m], centroid in P per day);
-    the plant moves between days as the realism preset ``motion`` says (leaf angles, sway)."""
+    """(clouds in their rig frames, (T_rig_plant, T_rig_stance, leaf turns) per day, plant height
+    [m], centroid in P per day); the plant moves between days as the realism preset ``motion`` says
+    (leaf angles, sway). Leaf turns: {leaf id: (azimuth offset [deg], area [m^2])}, empty when still."""
     params = with_motion(GrowthParams(seed=seed), REALISM[motion])
     config = SyntheticConfig(growth=params, points_per_day=points, point_noise_m=noise_m, outlier_fraction=outliers)
     clouds, poses, heights, centroids = [], [], [], []
@@ -71,7 +77,13 @@ def sampled_days(seed: int, days: int, points: int, noise_m: float, outliers: fl
         T = placement(params, d)
         pts, colors = day_point_cloud(mesh.transformed(T), config, np.random.default_rng(1000 * seed + d))
         clouds.append(Cloud(pts.astype(np.float64), colors.astype(np.float64)))
-        poses.append(T)
+        motion = plant_motion(params, d)
+        turns = {} if motion is None else {
+            leaf["id"]: (float(np.degrees(motion.leaf_azimuth[k])), leaf["area_m2"])
+            # Leaves emerge in index order, so the k-th record is leaf k.
+            for k, leaf in enumerate(organ_truth(params, d)["leaves"])
+        }  # fmt: skip
+        poses.append((T, T @ make_transform(rot_z(motion_yaw(params, d)), np.zeros(3)), turns))
         heights.append(plant_height_m(mesh))
         centroids.append(plant_centroid(mesh))
     return clouds, poses, heights, centroids
@@ -89,7 +101,7 @@ def trained_days(seed: int, args: argparse.Namespace):
     from growsplat.synthetic import generate, read_ground_truth, read_mesh_ply
 
     width, height = args.res
-    plant_dir = args.work / f"seed{seed}_{width}x{height}_{args.days}d"
+    plant_dir = args.work / f"seed{seed}_{width}x{height}_{args.days}d_{args.realism}"
     out = args.work / f"{plant_dir.name}_s{args.steps}_c{args.cap}"
     truth_file = plant_dir / "ground_truth.json"
     # The splats are all this needs: a work folder brought from another machine (the GPU's) holds
@@ -97,7 +109,8 @@ def trained_days(seed: int, args: argparse.Namespace):
     # the current filter.
     if not truth_file.is_file() or not all((out / d.date / "splats.ply").is_file() for d in read_ground_truth(plant_dir)):
         if not truth_file.is_file():
-            generate(plant_dir, args.days, width, height, seed, device=args.device, overwrite=True)
+            generate(plant_dir, args.days, width, height, seed, device=args.device, overwrite=True,
+                     config=SyntheticConfig(realism=REALISM[args.realism]))
         config = apply_overrides(RunConfig(), {"recon": {"iterations": args.steps, "cap_max": args.cap}})
         plant = load_plant(plant_dir)
         for k in range(len(plant.days)):
@@ -105,7 +118,24 @@ def trained_days(seed: int, args: argparse.Namespace):
     truth = read_ground_truth(plant_dir)
     clouds = [splats_to_cloud(read_splat_ply(out / t.date / "splats.ply"), device=args.device)[0] for t in truth]
     meshes = [read_mesh_ply(t.mesh_path) for t in truth]
-    return clouds, [t.T_rig_plant for t in truth], [t.plant_height_m for t in truth], [plant_centroid(m) for m in meshes]
+    records = json.loads(truth_file.read_text())["days"]
+    turns = [{m["id"]: (m["azimuth_offset_deg"], leaf["area_m2"])
+              for m, leaf in zip(r.get("realism", {}).get("leaves", []), r["leaves"])} for r in records]  # fmt: skip
+    poses = [(t.T_rig_plant, t.T_rig_stance, turn) for t, turn in zip(truth, turns)]
+    return clouds, poses, [t.plant_height_m for t in truth], [plant_centroid(m) for m in meshes]
+
+
+def leaf_turn_spread(older: dict, newer: dict) -> float:
+    """The leaves' disagreement about the plant's turn between two days [deg]: the area-weighted
+    standard deviation of each leaf's own turn (its azimuth offset's change) over the leaves of both
+    days, weighted by the newer area; 0 for a still plant."""
+    common = sorted(set(older) & set(newer))
+    if not common:
+        return 0.0
+    turn = np.array([newer[i][0] - older[i][0] for i in common])
+    weight = np.array([newer[i][1] for i in common])
+    mean = np.sum(weight * turn) / np.sum(weight)
+    return float(np.sqrt(np.sum(weight * (turn - mean) ** 2) / np.sum(weight)))
 
 
 def errors(T_est: np.ndarray, T_true: np.ndarray, centroid: np.ndarray, height: float) -> tuple[float, float]:
@@ -122,7 +152,8 @@ def evaluate(seed: int, args: argparse.Namespace) -> dict | None:
             return None
     else:
         clouds, poses, heights, centroids = sampled_days(seed, args.days, args.points, args.noise_mm / 1000.0,
-                                                         args.outliers, args.motion)
+                                                         args.outliers, args.realism)
+    pot, stance, turns = ([p[i] for p in poses] for i in range(3))
     keep = [d for d in range(len(clouds)) if d not in set(args.skip)]
     config = PairConfig(fine=args.fine, level=args.level, color_weight=args.color_weight, **args.pair)
     start = time.perf_counter()
@@ -132,15 +163,18 @@ def evaluate(seed: int, args: argparse.Namespace) -> dict | None:
     for day in seq.days[1:]:
         k, prev = int(day.name.removeprefix("day")), int(day.prev.removeprefix("day"))
         # Centroid of the newer plant in its rig frame k.
-        c_k = transform_points(poses[k], centroids[k][None])[0]
-        rot, pct = errors(day.T_prev_k, poses[prev] @ invert_transform(poses[k]), c_k, heights[k])
+        c_k = transform_points(pot[k], centroids[k][None])[0]
+        rot, pct = errors(day.T_prev_k, stance[prev] @ invert_transform(stance[k]), c_k, heights[k])
+        pot_rot, pot_pct = errors(day.T_prev_k, pot[prev] @ invert_transform(pot[k]), c_k, heights[k])
         wrong = rot > args.wrong_deg or pct > args.wrong_pct
         pairs.append({"day": k, "prev": prev, "ok": day.ok, "confidence": day.confidence, "reason": day.reason,
-                      "rot_deg": rot, "centroid_pct": pct, "wrong": wrong, "fitness": day.fitness,
+                      "rot_deg": rot, "centroid_pct": pct, "pot_rot_deg": pot_rot, "pot_centroid_pct": pot_pct,
+                      "leaf_turn_spread_deg": leaf_turn_spread(turns[prev], turns[k]),
+                      "wrong": wrong, "fitness": day.fitness,
                       "checks": {name: c["value"] for name, c in day.checks.items()}})
         if day.ok:
             T_0k = invert_transform(seq.days[0].T_W_k) @ day.T_W_k
-            rot, pct = errors(T_0k, poses[0] @ invert_transform(poses[k]), c_k, heights[k])
+            rot, pct = errors(T_0k, stance[0] @ invert_transform(stance[k]), c_k, heights[k])
             chain.append({"day": k, "rot_deg": rot, "centroid_pct": pct})
     return {"seed": seed, "seconds": seconds, "heights_mm": [1000 * h for h in heights], "pairs": pairs, "chain": chain}
 
@@ -171,6 +205,7 @@ def summary(results: list[dict]) -> dict:
         "worst_pair_pct": max((p["centroid_pct"] for p in passed), default=None),
         "worst_chain_deg": max((c["rot_deg"] for c in chain), default=None),
         "worst_chain_pct": max((c["centroid_pct"] for c in chain), default=None),
+        "median_leaf_turn_spread_deg": float(np.median([p["leaf_turn_spread_deg"] for p in pairs])) if pairs else None,
     }
 
 
@@ -182,8 +217,9 @@ def main() -> None:
     parser.add_argument("--points", type=int, default=10000, help="sampled: points per day")
     parser.add_argument("--noise-mm", type=float, default=1.0, help="sampled: Gaussian point noise [mm]")
     parser.add_argument("--outliers", type=float, default=0.01, help="sampled: outlier fraction")
-    parser.add_argument("--motion", choices=tuple(REALISM), default="none",
-                        help="sampled: the plant moves between days as this realism preset says (leaf angles, sway)")
+    parser.add_argument("--realism", choices=tuple(REALISM), default="none",
+                        help="the generator's realism preset: sampled, the plant moves between days as it says "
+                        "(leaf angles, sway); trained, the renders too (exposure, noise, mask errors, drift)")
     parser.add_argument("--res", type=int, nargs=2, default=(320, 256), metavar=("W", "H"),
                         help="trained: image size [px]")
     parser.add_argument("--steps", type=int, default=1500, help="trained: training iterations")
@@ -219,6 +255,9 @@ def main() -> None:
             verdict = "ok" if p["ok"] else "FAILED"
             line = (f"  day {p['day']} -> {p['prev']}: {verdict:6s} conf {p['confidence']:.2f}  "
                     f"pair {p['rot_deg']:.3f} deg {p['centroid_pct']:.2f} %")
+            if p["pot_rot_deg"] != p["rot_deg"]:
+                line += (f" (pot {p['pot_rot_deg']:.3f} deg {p['pot_centroid_pct']:.2f} %; leaves turn "
+                         f"{p['leaf_turn_spread_deg']:.1f} deg apart)")
             if p["day"] in chain:
                 line += f"   chain {chain[p['day']]['rot_deg']:.3f} deg {chain[p['day']]['centroid_pct']:.2f} %"
             if p["ok"] and p["wrong"]:

@@ -87,11 +87,13 @@ def compare_with_truth(plant: Path, run_dir: Path, records, interpolation: bool 
 
     truth = {d.date: d for d in read_ground_truth(plant)}
     figures = {"registration": [], "growth": [], "traits": []}
-    print("\nregistration vs the synthetic ground truth:")
+    # A moving plant's leaves turn it against its pot, which is not in the clouds: the truth of a
+    # registration is where the plant stands (GroundTruthDay.T_rig_stance), the pot for a still one.
+    print("\nregistration vs the synthetic ground truth (where the plant stands):")
     for r in records:
         if r.T_prev_k is None or r.registered_to is None:
             continue
-        T_true = truth[r.registered_to].T_rig_plant @ invert_transform(truth[r.date].T_rig_plant)
+        T_true = truth[r.registered_to].T_rig_stance @ invert_transform(truth[r.date].T_rig_stance)
         rot_deg, trans_m = transform_error(np.asarray(r.T_prev_k), T_true)
         height = truth[r.date].plant_height_m
         figures["registration"].append({"date": r.date, "to": r.registered_to, "ok": r.status == "ok",

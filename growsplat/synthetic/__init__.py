@@ -18,8 +18,8 @@ __getattr__, __all__ = lazy_exports(__name__, {
     "PART_STEM": "mesh", "PLANT_PARTS": "mesh", "Mesh": "mesh", "read_mesh_ply": "mesh", "sample_surface": "mesh",
     "sample_surface_with_faces": "mesh", "write_mesh_ply": "mesh", "write_points_ply": "mesh",
     "GrowthParams": "plant", "capture_ages_days": "plant", "capture_dates": "plant", "leaf_area_m2": "plant",
-    "leaf_count": "plant", "organ_truth": "plant", "placement": "plant", "plant_height_m": "plant",
-    "plant_mesh": "plant",
+    "leaf_count": "plant", "motion_yaw": "plant", "organ_truth": "plant", "placement": "plant",
+    "plant_height_m": "plant", "plant_mesh": "plant", "plant_mesh_at_age": "plant",
     "DEFAULT_REALISM": "realism", "REALISM": "realism", "Realism": "realism",
     "Shading": "render", "render_day": "render",
 })  # fmt: skip

@@ -30,7 +30,7 @@ import torch
 
 from growsplat.cloud import Cloud
 from growsplat.data import is_date
-from growsplat.geometry import transform_points
+from growsplat.geometry import make_transform, rot_z, transform_points
 from growsplat.io.atomic import atomic_path, write_json
 from growsplat.io.cloud_io import write_labelled_cloud_ply
 from growsplat.io.halcon import write_halcon_rig
@@ -47,6 +47,7 @@ from growsplat.synthetic.plant import (
     leaf_area_m2,
     leaf_count,
     material_flow,
+    motion_yaw,
     organ_truth,
     placement,
     plant_height_m,
@@ -93,6 +94,8 @@ class GroundTruthDay:
     ``plant.organ_truth`` and growsplat.organs) are None for folders written before they existed.
     ``flow_from_previous_path`` is the material flow from the previous capture to this one
     (:func:`read_flow`); None on the first day and in folders written before it existed.
+    ``motion_yaw_deg``: the turn of a moving plant's rigid part about its stem that day
+    (plant.motion_yaw), 0 for a still plant.
     """
 
     date: str
@@ -108,6 +111,13 @@ class GroundTruthDay:
     internode_lengths_m: np.ndarray | None = None
     organs_path: Path | None = None
     flow_from_previous_path: Path | None = None
+    motion_yaw_deg: float = 0.0
+
+    @property
+    def T_rig_stance(self) -> np.ndarray:
+        """Where the plant itself stands (4x4, T_rig_plant turned by ``motion_yaw_deg`` about the
+        stem): a right registration between two days maps one day's stance onto the other's."""
+        return self.T_rig_plant @ make_transform(rot_z(np.radians(self.motion_yaw_deg)), np.zeros(3))
 
 
 def day_point_cloud(
@@ -266,6 +276,7 @@ def _realism_record(growth: GrowthParams, day_index: int, truth: dict, cameras: 
     motion = plant_motion(growth, day_index)
     if motion is not None:
         record["sway_deg"] = np.degrees(motion.sway).tolist()
+        record["motion_yaw_deg"] = float(np.degrees(motion_yaw(growth, day_index)))
         record["leaves"] = [
             {"id": leaf["id"], "elevation_offset_deg": float(np.degrees(motion.leaf_elevation[k])),
              "azimuth_offset_deg": float(np.degrees(motion.leaf_azimuth[k]))}
@@ -299,6 +310,7 @@ def read_ground_truth(plant_folder: str | Path) -> list[GroundTruthDay]:
             internode_lengths_m=optional(d, "internode_lengths_m", lambda v: np.asarray(v, dtype=np.float64)),
             organs_path=optional(d, "organs", lambda rel: path.parent / rel),
             flow_from_previous_path=optional(d, "flow_from_previous", lambda rel: path.parent / rel),
+            motion_yaw_deg=float(d.get("realism", {}).get("motion_yaw_deg", 0.0)),
         )
         for d in data["days"]
     ]

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from growsplat.geometry import make_transform, rot_z, rotvec_to_rotmat
+from growsplat.geometry import make_transform, rot_z, rotvec_to_rotmat, twist_about_z
 from growsplat.organs import leaf_organ_id
 from growsplat.synthetic.mesh import (
     PART_LEAF,
@@ -550,6 +550,27 @@ def plant_mesh_at_age(params: GrowthParams, age_days: float) -> Mesh:
     moving plant's capture (``plant_mesh``) differs from this at its own age by that day's motion.
     """
     return _Plant(params, age_days).mesh()
+
+
+def motion_yaw(params: GrowthParams, day_index: int) -> float:
+    """The rigid part of a capture's motion that a registration of the plant alone can see [rad].
+
+    The rotation about the stem base (the origin of P; the base does not move) that best carries
+    the still plant of that age onto the moved one, area-weighted least squares over their
+    corresponding plant faces' centroids s -> m (Kabsch without centring: R = V diag(1, 1, d) U^T of
+    H = sum a s m^T = U S V^T); returned is its turn about the stem (geometry.twist_about_z), its tilt
+    being the sway's. The leaves' azimuth offsets do not average out on a plant of a few leaves and
+    the pot is not in the plant's clouds, so this, not 0, is the turn a right answer shows.
+    0.0 for a still plant.
+    """
+    if plant_motion(params, day_index) is None:
+        return 0.0
+    age = float(capture_ages_days(params, day_index + 1)[day_index])
+    moved, still = plant_mesh(params, day_index).plant_only(), plant_mesh_at_age(params, age).plant_only()
+    m, s = moved.vertices[moved.faces].mean(axis=1), still.vertices[still.faces].mean(axis=1)
+    U, _, Vt = np.linalg.svd((s * still.face_areas()[:, None]).T @ m)
+    d = np.sign(np.linalg.det(Vt.T @ U.T))
+    return twist_about_z(Vt.T @ np.diag([1.0, 1.0, d]) @ U.T)
 
 
 def organ_truth(params: GrowthParams, day_index: int) -> dict:
