@@ -204,7 +204,8 @@ def reconstruct_day(plant: Plant, k: int, out: Path, config: RunConfig, device, 
                    "skipped_views": [{"camera": c, "reason": why} for c, why in day.skipped]}
         test_views = [v for v in views if v.name in holdout]
         if test_views:
-            metrics["heldout"] = evaluate(result.splats, test_views, result.background).to_dict()
+            metrics["heldout"] = evaluate(result.splats, test_views, result.background,
+                                          band_px=config.recon.photo_background_band_px).to_dict()
         write_splat_ply(folder / "splats.ply", result.splats)
         write_json(folder / "metrics.json", metrics)
         mark_done(folder, "reconstruct", recon_key, ["splats.ply", "metrics.json"])

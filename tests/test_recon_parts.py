@@ -18,10 +18,12 @@ from growsplat.recon.init import (
     colours_from_views,
     estimate_background,
     mean_neighbour_distance,
+    photo_backgrounds,
     splats_from_points,
     visual_hull_points,
 )
 from growsplat.recon.lighting import LightingFactors
+from growsplat.recon.evaluate import over_background
 from growsplat.recon.losses import alpha_outside_mask, photometric_loss, ssim_map
 
 
@@ -181,3 +183,34 @@ def test_splat_ply_round_trip_renders_the_same(tmp_path):
         assert float(a.alpha.max()) > 0.5
         torch.testing.assert_close(b.rgb, a.rgb, rtol=0, atol=1e-6)
         torch.testing.assert_close(b.alpha, a.alpha, rtol=0, atol=1e-6)
+
+
+def test_the_photo_background_behind_a_too_wide_mask_is_its_surroundings():
+    # A vignetted, white-balanced backdrop (smooth) and a green disc drawn with a mask 2 px too wide.
+    h, w = 60, 80
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    falloff = 1.0 - 0.4 * (((xs - w / 2) / w) ** 2 + ((ys - h / 2) / h) ** 2)
+    backdrop = (falloff[..., None] * np.array([0.8, 0.7, 0.6])).astype(np.float32)
+    r = np.hypot(xs - 40, ys - 30)
+    image = np.where((r < 10)[..., None], np.float32([0.1, 0.6, 0.1]), backdrop)
+    cam = PinholeCamera(w, h, 60.0, 60.0, (w - 1) / 2, (h - 1) / 2, np.eye(4), "cam")
+    behind, none = photo_backgrounds([View("cam", image, r < 12, cam), View("no mask", image, None, cam)], 3)
+    assert none is None and behind.shape == (h, w, 3) and behind.dtype == np.float32
+    far = r > 15.5
+    np.testing.assert_allclose(behind[far], image[far], atol=0.5 / 255 + 1e-6)
+    # Behind the disc: the backdrop, not the disc's green (0.5 away).
+    assert np.abs(behind[r < 12] - backdrop[r < 12]).max() < 0.03
+
+
+def test_a_render_over_the_photo_background_is_the_rasteriser_over_it():
+    # over_background recomposites a render made over one colour onto another background; against the
+    # rasteriser's own compositing over a second colour.
+    view = _sphere_views(1)[0]
+    g = torch.Generator().manual_seed(0)
+    points = visual_hull_points(_sphere_views(), 300, np.random.default_rng(1))
+    splats = splats_from_points(points, np.random.default_rng(2).random((300, 3)), ReconConfig(), torch.device("cpu"), g)
+    a, b = torch.tensor([0.1, 0.2, 0.3]), torch.tensor([0.7, 0.5, 0.9])
+    over_a, over_b = (rasterize(splats, view.camera, background=c) for c in (a, b))
+    assert float(over_a.alpha.max()) > 0.5 and float(over_a.alpha.mean()) > 0.01
+    torch.testing.assert_close(over_background(over_a, a, b.expand(48, 48, 3).clone()), over_b.rgb, rtol=0, atol=1e-5)
+    assert over_background(over_a, a, a) is over_a.rgb

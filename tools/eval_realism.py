@@ -50,7 +50,8 @@ def evaluate(seed: int, level: str, lighting: bool, args: argparse.Namespace) ->
     plant = plant_folder(seed, level, args)
     out = args.work / "runs" / f"seed{seed}_{level}_{'light' if lighting else 'nolight'}"
     config = apply_overrides(RunConfig(), {
-        "recon": {"iterations": args.iterations, "cap_max": args.cap, "lighting": lighting},
+        "recon": {"iterations": args.iterations, "cap_max": args.cap, "lighting": lighting,
+                  "photo_background_band_px": args.photo_background},
         "orbit": {"frames": 3, "width_px": 64, "height_px": 48},
     })  # fmt: skip
     records = run(plant, out, config, args.device, None, progress=False)
@@ -111,6 +112,8 @@ def main() -> None:
     parser.add_argument("--res", type=int, nargs=2, default=(640, 512), metavar=("W", "H"))
     parser.add_argument("--iterations", type=int, default=600, help="training steps a day")
     parser.add_argument("--cap", type=int, default=5000, help="Gaussian cap")
+    parser.add_argument("--photo-background", type=int, metavar="PX",
+                        help="train and score over each photo's background (recon.photo_background_band_px)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--work", type=Path, default=Path("/tmp/growsplat_eval_realism"))
     parser.add_argument("--out", type=Path, required=True, help="JSON of every run and the summary")

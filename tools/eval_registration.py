@@ -120,7 +120,7 @@ def trained_days(seed: int, args: argparse.Namespace):
     meshes = [read_mesh_ply(t.mesh_path) for t in truth]
     records = json.loads(truth_file.read_text())["days"]
     turns = [{m["id"]: (m["azimuth_offset_deg"], leaf["area_m2"])
-              for m, leaf in zip(r.get("realism", {}).get("leaves", []), r["leaves"])} for r in records]  # fmt: skip
+              for m, leaf in zip(r.get("realism", {}).get("leaves", []), r.get("leaves", []))} for r in records]  # fmt: skip
     poses = [(t.T_rig_plant, t.T_rig_stance, turn) for t, turn in zip(truth, turns)]
     return clouds, poses, [t.plant_height_m for t in truth], [plant_centroid(m) for m in meshes]
 

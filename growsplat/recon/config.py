@@ -77,6 +77,13 @@ class ReconConfig:
     # Render background (r, g, b in 0..1). None: the median colour outside the masks (black
     # without masks), so that anti-aliased plant edges blend towards the colour they were shot on.
     background: tuple[float, float, float] | None = None
+    # Train and score each masked view over its photo's own background behind the plant
+    # (recon.init.photo_backgrounds) instead of that one colour: a mask drawn a pixel or two too
+    # wide then asks for background there, which the splats need not paint as fringes (a real rig's
+    # exposure, white balance and vignetting make it differ from any one colour). The value [px]:
+    # how far past the mask's edge the photo is not trusted as background; None (default): the
+    # colour. Off by default: with exact masks it costs held-out PSNR (BENCHMARKS.md, issue 16).
+    photo_background_band_px: int | None = None
 
     # Host synchronisation (progress bar, logging hook, NaN check) every this many steps.
     sync_every: int = 25

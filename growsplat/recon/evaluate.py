@@ -23,7 +23,7 @@ import torch
 
 from growsplat.data import View
 from growsplat.raster import rasterize
-from growsplat.recon.init import estimate_background
+from growsplat.recon.init import estimate_background, view_backgrounds
 from growsplat.recon.losses import crop_valid, masked_mean, ssim_map
 from growsplat.splats import Splats
 
@@ -108,19 +108,30 @@ class Evaluation:
 
 
 @torch.no_grad()
-def evaluate(splats: Splats, views: list[View], background=None, sh_degree: int | None = None) -> Evaluation:
+def over_background(out, colour: torch.Tensor, behind: torch.Tensor) -> torch.Tensor:
+    """The render ``out`` (rasterised over ``colour`` (3,)) over ``behind`` (3,) or (H, W, 3)
+    instead: rgb + (1 - alpha) (behind - colour)."""
+    if behind is colour:
+        return out.rgb
+    return out.rgb + (1.0 - out.alpha)[..., None] * (behind - colour)
+
+
+def evaluate(splats: Splats, views: list[View], background=None, sh_degree: int | None = None,
+             band_px: int | None = None) -> Evaluation:  # fmt: skip
     """Render ``splats`` into each view and score it (no lighting factor: held-out views have none).
 
     ``background``: the training's (``TrainResult.background``); None estimates it from ``views``
-    as training does (median colour outside the masks).
+    as training does (median colour outside the masks). ``band_px``: as the training's
+    ReconConfig.photo_background_band_px, each masked view is scored over its own photo's
+    background behind the plant (recon.init.view_backgrounds); None: over ``background``.
     """
     if background is None:
         background = estimate_background(views)
     bg = torch.tensor(background, dtype=torch.float32, device=splats.device)
     scores = []
-    for view in views:
+    for view, behind in zip(views, view_backgrounds(views, bg, band_px)):
         out = rasterize(splats, view.camera, background=bg, sh_degree=sh_degree)
         image = torch.from_numpy(view.image).to(splats.device)
         mask = None if view.mask is None else torch.from_numpy(view.mask).to(splats.device)
-        scores.append(view_scores(view.name, out.rgb, image, mask, bg))
+        scores.append(view_scores(view.name, over_background(out, bg, behind), image, mask, behind))
     return Evaluation(tuple(scores))

@@ -53,6 +53,36 @@ def estimate_background(views: list[View]) -> tuple[float, float, float]:
     return tuple(float(c) for c in np.median(np.concatenate(outside), axis=0))
 
 
+def photo_backgrounds(views: list[View], band_px: int) -> list[np.ndarray | None]:
+    """Per view, what its photo shows behind the plant: (H, W, 3) float32 in 0..1, None for a view
+    without a mask. Outside the mask grown by ``band_px`` pixels (its edge may be off by that much)
+    the photo itself; inside, the photo filled in from there by Telea's inpainting (OpenCV, radius
+    ``band_px`` + 1), on 8-bit values."""
+    import cv2
+
+    out = []
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band_px + 1, 2 * band_px + 1))
+    for view in views:
+        if view.mask is None:
+            out.append(None)
+            continue
+        hole = cv2.dilate(view.mask.astype(np.uint8), kernel)
+        photo = np.clip(np.rint(view.image * 255.0), 0, 255).astype(np.uint8)
+        filled = cv2.inpaint(np.ascontiguousarray(photo), hole, band_px + 1, cv2.INPAINT_TELEA)
+        out.append(filled.astype(np.float32) / 255.0)
+    return out
+
+
+def view_backgrounds(views: list[View], colour: torch.Tensor, band_px: int | None) -> list[torch.Tensor]:
+    """What each view's render is composited over: its photo's background behind the plant
+    (:func:`photo_backgrounds`, ReconConfig.photo_background_band_px), or ``colour`` (3,) itself
+    for a view without a mask or when ``band_px`` is None."""
+    if band_px is None:
+        return [colour] * len(views)
+    fills = photo_backgrounds(views, band_px)
+    return [colour if f is None else torch.from_numpy(f).to(colour.device) for f in fills]
+
+
 def _pixel_index(view: View, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(seen (M,) bool, rows, cols) of the nearest pixel of each point's projection."""
     xy, z = view.camera.project(points)

@@ -25,8 +25,14 @@ from growsplat.cloud import Cloud
 from growsplat.data import View, masked_pixels
 from growsplat.raster import rasterize
 from growsplat.recon.config import ReconConfig, for_device, with_cap
-from growsplat.recon.evaluate import composite_reference, psnr, view_scores
-from growsplat.recon.init import estimate_background, initial_points, scene_extent, splats_from_points
+from growsplat.recon.evaluate import composite_reference, over_background, psnr, view_scores
+from growsplat.recon.init import (
+    estimate_background,
+    initial_points,
+    scene_extent,
+    splats_from_points,
+    view_backgrounds,
+)
 from growsplat.recon.lighting import LightingFactors
 from growsplat.recon.losses import opacity_loss, photometric_loss, scale_loss
 from growsplat.recon.mcmc import MCMCStrategy
@@ -132,7 +138,8 @@ def train(
     background = torch.tensor(bg_rgb, dtype=torch.float32, device=device)
     images = [torch.from_numpy(v.image).to(device) for v in views]
     masks = [None if v.mask is None else torch.from_numpy(v.mask).to(device) for v in views]
-    targets = [composite_reference(im, m, background) for im, m in zip(images, masks)]
+    behind = view_backgrounds(views, background, config.photo_background_band_px)
+    targets = [composite_reference(im, m, b) for im, m, b in zip(images, masks, behind)]
 
     bar = _progress_bar(config.iterations) if progress else None
     pending: list[tuple[int, torch.Tensor, torch.Tensor]] = []
@@ -145,7 +152,8 @@ def train(
         i = order.pop()
         sh_degree = min(step // config.sh_degree_interval, config.sh_degree)
         out = rasterize(Splats(**params), views[i].camera, background=background, sh_degree=sh_degree)
-        rgb = lighting.shade(out.rgb, out.alpha, i, background) if lighting else out.rgb
+        rgb = over_background(out, background, behind[i])
+        rgb = lighting.shade(rgb, out.alpha, i, behind[i]) if lighting else rgb
         loss = (
             photometric_loss(rgb, targets[i], masks[i], config.ssim_lambda)
             + opacity_loss(out.alpha, masks[i], params["logit_opacities"], config)
@@ -190,7 +198,7 @@ def train(
         bar.close()
 
     splats = Splats(**{k: v.detach() for k, v in params.items()})
-    train_psnr = _train_psnr(splats, views, images, masks, background, lighting)
+    train_psnr = _train_psnr(splats, views, images, masks, background, behind, lighting)
     seconds = time.perf_counter() - start
     metrics = {
         "iterations": config.iterations,
@@ -209,11 +217,13 @@ def train(
 
 
 @torch.no_grad()
-def _train_psnr(splats, views, images, masks, background, lighting) -> float:
-    """Mean masked PSNR [dB] over the training views, each under its lighting factor."""
+def _train_psnr(splats, views, images, masks, background, behind, lighting) -> float:
+    """Mean masked PSNR [dB] over the training views, each over what it was trained over and under
+    its lighting factor."""
     values = []
     for i, view in enumerate(views):
         out = rasterize(splats, view.camera, background=background)
-        rgb = lighting.shade(out.rgb, out.alpha, i, background) if lighting else out.rgb
-        values.append(view_scores(view.name, rgb, images[i], masks[i], background).psnr_masked)
+        rgb = over_background(out, background, behind[i])
+        rgb = lighting.shade(rgb, out.alpha, i, behind[i]) if lighting else rgb
+        values.append(view_scores(view.name, rgb, images[i], masks[i], behind[i]).psnr_masked)
     return float(np.mean(values))
