@@ -47,13 +47,12 @@ from growsplat.synthetic import (  # noqa: E402
     GrowthParams,
     SyntheticConfig,
     day_point_cloud,
-    motion_yaw,
     organ_truth,
     placement,
     plant_height_m,
     plant_mesh,
 )
-from growsplat.synthetic.plant import plant_motion  # noqa: E402
+from growsplat.synthetic.dataset import realism_record  # noqa: E402
 from growsplat.synthetic.realism import REALISM, with_motion  # noqa: E402
 
 
@@ -77,13 +76,11 @@ def sampled_days(seed: int, days: int, points: int, noise_m: float, outliers: fl
         T = placement(params, d)
         pts, colors = day_point_cloud(mesh.transformed(T), config, np.random.default_rng(1000 * seed + d))
         clouds.append(Cloud(pts.astype(np.float64), colors.astype(np.float64)))
-        motion = plant_motion(params, d)
-        turns = {} if motion is None else {
-            leaf["id"]: (float(np.degrees(motion.leaf_azimuth[k])), leaf["area_m2"])
-            # Leaves emerge in index order, so the k-th record is leaf k.
-            for k, leaf in enumerate(organ_truth(params, d)["leaves"])
-        }  # fmt: skip
-        poses.append((T, T @ make_transform(rot_z(motion_yaw(params, d)), np.zeros(3)), turns))
+        # The day's record as ground_truth.json holds it, so both sources read the motion alike.
+        truth = organ_truth(params, d)
+        record = {"leaves": truth["leaves"], "realism": realism_record(params, d, truth, None)}
+        yaw = np.radians(record["realism"].get("motion_yaw_deg", 0.0))
+        poses.append((T, T @ make_transform(rot_z(yaw), np.zeros(3)), leaf_turns(record)))
         heights.append(plant_height_m(mesh))
         centroids.append(plant_centroid(mesh))
     return clouds, poses, heights, centroids
@@ -119,10 +116,15 @@ def trained_days(seed: int, args: argparse.Namespace):
     clouds = [splats_to_cloud(read_splat_ply(out / t.date / "splats.ply"), device=args.device)[0] for t in truth]
     meshes = [read_mesh_ply(t.mesh_path) for t in truth]
     records = json.loads(truth_file.read_text())["days"]
-    turns = [{m["id"]: (m["azimuth_offset_deg"], leaf["area_m2"])
-              for m, leaf in zip(r.get("realism", {}).get("leaves", []), r.get("leaves", []))} for r in records]  # fmt: skip
-    poses = [(t.T_rig_plant, t.T_rig_stance, turn) for t, turn in zip(truth, turns)]
+    poses = [(t.T_rig_plant, t.T_rig_stance, leaf_turns(r)) for t, r in zip(truth, records)]
     return clouds, poses, [t.plant_height_m for t in truth], [plant_centroid(m) for m in meshes]
+
+
+def leaf_turns(record: dict) -> dict:
+    """{leaf id: (azimuth offset [deg], area [m^2])} of a ground_truth.json day record (empty for a
+    still plant's, or one written before the organ truth)."""
+    moves = record.get("realism", {}).get("leaves", [])
+    return {m["id"]: (m["azimuth_offset_deg"], leaf["area_m2"]) for m, leaf in zip(moves, record.get("leaves", []))}
 
 
 def leaf_turn_spread(older: dict, newer: dict) -> float:

@@ -230,7 +230,7 @@ def generate(
             "organs": organs_rel,
         }
         if cameras is not None or plant_motion(growth, day_index) is not None:
-            record["realism"] = _realism_record(growth, day_index, truth, cameras)
+            record["realism"] = realism_record(growth, day_index, truth, cameras)
         if day_index > 0:
             older = day_index - 1
             flow_rng = stream_rng(growth, STREAM_FLOW, older)
@@ -268,7 +268,7 @@ def generate(
     return out_dir
 
 
-def _realism_record(growth: GrowthParams, day_index: int, truth: dict, cameras: list[dict] | None) -> dict:
+def realism_record(growth: GrowthParams, day_index: int, truth: dict, cameras: list[dict] | None) -> dict:
     """A day's ``realism`` record (docs/dataset.md): the plant's motion that day, in degrees (each
     emerged leaf's offsets by organ id, the sway's rotation vector in frame P), and the per-camera
     records of realism.realistic_day (none for an ideal capture of a moving plant)."""
