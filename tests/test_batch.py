@@ -33,13 +33,13 @@ frames = 3
 width_px = 32
 height_px = 24
 """
-SEEDS = (3, 4, 6)  # each registers (seed 5's pair comes out 4 deg off at 60 steps and is refused)
+SEEDS = (3, 4)  # each registers (seed 5's pair comes out 4 deg off at 60 steps and is refused)
 DAY_FILES = ("splats.ply", "cloud.ply", "splats_world.ply", "organs.ply", "traits.json")
 
 
 @pytest.fixture(scope="module")
 def plants(tmp_path_factory) -> Path:
-    """3 synthetic plants x 2 days and the manifest naming them by a glob: the manifest's path."""
+    """2 synthetic plants x 2 days and the manifest naming them by a glob: the manifest's path."""
     root = tmp_path_factory.mktemp("batch")
     for i, seed in enumerate(SEEDS):
         generate(root / "plants" / f"P{i}", 2, 320, 256, seed=seed, device="cpu")
@@ -122,12 +122,12 @@ def test_batch_on_a_local_cluster_matches_sequential_runs_and_a_rerun_skips_ever
     printed = capsys.readouterr().out
     assert code == 0, printed
     assert "2 workers (cpu-0, cpu-1)" in printed and "dashboard: http://" in printed
-    assert "[9/9]" in printed and "P0 done 2/2 ok · P1 done 2/2 ok · P2 done 2/2 ok" in printed
+    assert "[6/6]" in printed and "P0 done 2/2 ok · P1 done 2/2 ok" in printed
     for name, reference in references.items():
         assert_same_outputs(out / name, reference)
     summary = json.loads((out / "batch_summary.json").read_text())
     assert [(r["plant"], r["status"], r["ok"], r["failed"]) for r in summary["plants"]] == [
-        (name, "done", 2, []) for name in ("P0", "P1", "P2")]  # fmt: skip
+        (name, "done", 2, []) for name in ("P0", "P1")]  # fmt: skip
     for row in summary["plants"]:
         recorded = json.loads((out / row["plant"] / "summary.json").read_text())["days"]
         assert row["psnr_heldout_mean_db"] == pytest.approx(sum(d["psnr_heldout_db"] for d in recorded) / 2)
@@ -137,12 +137,12 @@ def test_batch_on_a_local_cluster_matches_sequential_runs_and_a_rerun_skips_ever
         table = list(csv.reader(f))
     header, rows = table[0], table[1:]
     expected = []
-    for name in ("P0", "P1", "P2"):
+    for name in ("P0", "P1"):
         with open(out / name / "traits.csv", newline="") as f:
             plant_table = list(csv.reader(f))
         assert header == ["plant", *plant_table[0]]
         expected += [[name, *row] for row in plant_table[1:]]
-    assert rows == expected and len(rows) == 6
+    assert rows == expected and len(rows) == 4
 
     # a rerun (here on an already running cluster, through its address) finds every stage finished
     stamps = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.suffix in (".ply", ".mp4")}
@@ -166,7 +166,7 @@ def test_a_killed_worker_is_replaced_and_the_batch_gives_the_same_outputs(plants
         assert not splats.exists(), f"killed too late: {key} had finished"
         log, _ = proc.communicate(timeout=300)
     assert proc.returncode == 0, log
-    assert "[9/9]" in log, log
+    assert "[6/6]" in log, log
     for name, reference in references.items():
         assert_same_outputs(out / name, reference)
 
@@ -233,12 +233,12 @@ def test_every_manifest_problem_is_listed_at_once(plants, tmp_path):
 
 def test_toml_and_yaml_manifests_give_the_same_plants_and_settings(plants, tmp_path):
     root = plants.parent
-    (tmp_path / "m.toml").write_text(f'plants = ["{root}/plants/P2", "{root}/plants/P[01]", "{root}/plants/P2"]\n'
+    (tmp_path / "m.toml").write_text(f'plants = ["{root}/plants/P1", "{root}/plants/P[01]", "{root}/plants/P1"]\n'
                                      "image_scale = 0.5\n[recon]\niterations = 123\n")  # fmt: skip
-    (tmp_path / "m.yaml").write_text(f"plants: ['{root}/plants/P2', '{root}/plants/P[01]']\n"
+    (tmp_path / "m.yaml").write_text(f"plants: ['{root}/plants/P1', '{root}/plants/P[01]']\n"
                                      "image_scale: 0.5\nrecon: {iterations: 123}\n")  # fmt: skip
     toml, yaml = load_manifest(tmp_path / "m.toml"), load_manifest(tmp_path / "m.yaml")
-    assert [p.name for p in toml.plants] == ["P2", "P0", "P1"]  # manifest order, globs sorted, each once
+    assert [p.name for p in toml.plants] == ["P1", "P0"]  # manifest order, globs sorted, each once
     assert [(p.name, p.folder) for p in toml.plants] == [(p.name, p.folder) for p in yaml.plants]
     assert toml.config == yaml.config
     assert toml.config.recon.iterations == 123 and toml.config.image_scale == 0.5

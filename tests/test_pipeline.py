@@ -25,10 +25,14 @@ from growsplat.synthetic.dataset import read_ground_truth
 # Small enough for two CPU cores: the plant fills a ~40 px crop of 320x256 renders (~80 px at 640x512).
 SETTINGS = {"recon": {"iterations": 300, "cap_max": 3000}, "orbit": {"frames": 8, "width_px": 96, "height_px": 64}}
 CONFIG = apply_overrides(RunConfig(), SETTINGS)
-FAST_SETTINGS = {"recon": {"iterations": 60}, "orbit": {"frames": 3, "width_px": 32, "height_px": 24}}
-FAST = apply_overrides(CONFIG, FAST_SETTINGS)
+# The fault tests check what a run records and keeps, not how well it measures: half-size images
+# and a small deformation graph (about a quarter less time per run than full-size images).
+FAST_SETTINGS = {"recon": {"iterations": 60}, "orbit": {"frames": 3, "width_px": 32, "height_px": 24},
+                 "deform": {"max_points": 1500, "max_nodes": 100}}  # fmt: skip
+FAST = apply_overrides(CONFIG, {**FAST_SETTINGS, "image_scale": 0.5})
 FAST_ARGS = ["--set", "recon.iterations=60", "--set", "recon.cap_max=3000", "--set", "orbit.frames=3",
-             "--set", "orbit.width_px=32", "--set", "orbit.height_px=24"]  # fmt: skip
+             "--set", "orbit.width_px=32", "--set", "orbit.height_px=24", "--set", "deform.max_points=1500",
+             "--set", "deform.max_nodes=100"]  # fmt: skip
 
 
 def make_plant(folder: Path, days: int, width_px: int = 320, height_px: int = 256) -> Path:
