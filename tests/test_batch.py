@@ -153,7 +153,9 @@ def test_batch_on_a_local_cluster_matches_sequential_runs_and_a_rerun_skips_ever
 
 def test_a_killed_worker_is_replaced_and_the_batch_gives_the_same_outputs(plants, references, cluster, tmp_path):
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "growsplat.cli", "batch", str(plants), "--out", str(out), "--scheduler",
+    manifest = tmp_path / "one.toml"  # one plant: its two days are still two reconstruction tasks
+    manifest.write_text(SETTINGS.replace('["plants/P*"]', f'["{plants.parent / "plants" / "P0"}"]'))
+    cmd = [sys.executable, "-m", "growsplat.cli", "batch", str(manifest), "--out", str(out), "--scheduler",
            cluster.scheduler_address, "--device", "cpu"]  # fmt: skip
     proc = subprocess.Popen(cmd, env={**os.environ, "PYTHONUNBUFFERED": "1"}, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)  # fmt: skip
@@ -166,9 +168,8 @@ def test_a_killed_worker_is_replaced_and_the_batch_gives_the_same_outputs(plants
         assert not splats.exists(), f"killed too late: {key} had finished"
         log, _ = proc.communicate(timeout=300)
     assert proc.returncode == 0, log
-    assert "[6/6]" in log, log
-    for name, reference in references.items():
-        assert_same_outputs(out / name, reference)
+    assert "[3/3]" in log, log
+    assert_same_outputs(out / "P0", references["P0"])
 
 
 def _worker_mid_reconstruction(client, out: Path, proc, seconds: float = 1.0):

@@ -58,16 +58,28 @@ def days():
 
 
 @pytest.mark.parametrize("seed", [3, 4])
-def test_consecutive_days_register_despite_growth_and_random_yaw(seed):
-    # Sparse clouds (3000 points): measured on seeds 3-5 at most 0.24 deg and 0.39 % of the height
-    # (the rig frame's origin is at the pot), so the bounds leave a 2x margin.
-    clouds = synthetic_days(seed)
-    for (older, T_o, height), (newer, T_n, _) in zip(clouds[:-1], clouds[1:]):
-        result = register_pair(newer, older, CONFIG)
-        rot, t = transform_error(result.T_target_source, T_o @ invert_transform(T_n))
-        assert result.ok, result.reason
+def test_consecutive_days_register_despite_growth_and_random_yaw_into_a_world_frame_at_the_stem_base(seed):
+    # Sparse clouds (3000 points): each pair measured on seeds 3-5 at most 0.24 deg and 0.39 % of
+    # the height (the rig frame's origin is at the pot), so the bounds leave a 2x margin. W measured
+    # on seeds 3 / 4: its origin 0.80 / 0.51 mm from the true stem base, its +z 2.32 / 1.64 deg from
+    # the stem (the first day's stem fit on 3000 points), the chain to each day at most 0.14 / 0.26
+    # deg and 0.38 / 0.34 % of the height: the chain's bounds are the pairs'.
+    days = synthetic_days(seed)
+    seq = register_sequence([d[0] for d in days], [f"day{i}" for i in range(len(days))], CONFIG)
+    T_W_rig0 = seq.days[0].T_W_k
+    D = T_W_rig0 @ days[0][1]  # plant frame of day 0 into W: a pure yaw if W is right
+    assert np.linalg.norm(D[:3, 3]) < 0.002
+    assert np.degrees(np.arccos(np.clip(D[2, 2], -1, 1))) < 3.0
+    for k in range(1, len(days)):
+        (_, T_o, _), (_, T_n, height) = days[k - 1], days[k]
+        day = seq.days[k]
+        assert day.ok and day.prev == f"day{k - 1}", day.reason
+        rot, t = transform_error(day.T_prev_k, T_o @ invert_transform(T_n))
+        assert rot < 0.5 and t < 0.008 * days[k - 1][2], (rot, t / days[k - 1][2])
+        assert day.checks["coverage"]["value"] > 0.8  # the coarse winner's coverage of the older plant
+        T_0k = invert_transform(T_W_rig0) @ day.T_W_k
+        rot, t = transform_error(T_0k, days[0][1] @ invert_transform(T_n))
         assert rot < 0.5 and t < 0.008 * height, (rot, t / height)
-        assert result.candidates[0]["score"] > 0.8
 
 
 def test_the_phyllotaxis_alias_is_told_apart_by_the_leaf_bases():
@@ -132,24 +144,6 @@ def test_ten_day_chain_within_half_a_degree_and_half_a_percent():
         errors.append((pair[0], pair[1] / heights[k], chain[0], chain[1] / heights[k]))
     errors = np.array(errors)
     assert errors[:, [0, 2]].max() < 0.5 and errors[:, [1, 3]].max() < 0.005, errors
-
-
-@pytest.mark.parametrize("seed", [3, 4])
-def test_world_frame_at_stem_base_and_chain(seed):
-    # Measured on seeds 3 / 4: W's origin 0.80 / 0.51 mm from the true stem base, its +z 2.32 /
-    # 1.64 deg from the stem (the first day's stem fit on 3000 points), the chain to each day at
-    # most 0.14 / 0.26 deg and 0.38 / 0.34 % of the height: the chain's bounds are the pairs'.
-    days = synthetic_days(seed)
-    seq = register_sequence([d[0] for d in days], [f"day{i}" for i in range(len(days))], CONFIG)
-    T_W_rig0 = seq.days[0].T_W_k
-    D = T_W_rig0 @ days[0][1]  # plant frame of day 0 into W: a pure yaw if W is right
-    assert np.linalg.norm(D[:3, 3]) < 0.002
-    assert np.degrees(np.arccos(np.clip(D[2, 2], -1, 1))) < 3.0
-    for k in range(1, len(days)):
-        assert seq.days[k].ok and seq.days[k].prev == f"day{k - 1}"
-        T_0k = invert_transform(T_W_rig0) @ seq.days[k].T_W_k
-        rot, t = transform_error(T_0k, days[0][1] @ invert_transform(days[k][1]))
-        assert rot < 0.5 and t < 0.008 * days[k][2], (rot, t / days[k][2])
 
 
 def test_unrelated_cloud_fails_and_chain_continues(days, tmp_path):
