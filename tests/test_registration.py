@@ -2,9 +2,9 @@
 
 ``test_ten_day_chain_within_half_a_degree_and_half_a_percent`` checks the accuracy target (every
 pair and the composed chain within 0.5 deg and 0.5 % of the plant height) where BENCHMARKS.md
-says it is met: 20 000 points a day, 0.5 mm noise (at 10 000 points / 1 mm it is not, and nothing
-here claims it), on seed 0 (BENCHMARKS.md has the other seeds). The other bounds sit at about twice
-what each test measured (stated beside it), on sparse 3000-point clouds.
+says it is met: 20 000 points a day, 0.5 mm noise, on two seeds (at 10 000 points / 1 mm it is not,
+and nothing here claims it). The other bounds sit at about twice what each test measured (stated
+beside it), on sparse 3000-point clouds.
 """
 
 import functools
@@ -118,13 +118,12 @@ def test_a_moving_plant_registers_where_the_plant_stands():
     assert rot < 0.8 and t < 0.006 * height, (rot, t / height)
 
 
-def test_ten_day_chain_within_half_a_degree_and_half_a_percent():
+@pytest.mark.parametrize("seed", [0, 2])
+def test_ten_day_chain_within_half_a_degree_and_half_a_percent(seed):
     # 20 000 points a day with 0.5 mm noise (a rig cloud of a 7-15 cm seedling); the chain composes
     # nine registrations, so its error is what a breeder's growth curve sees on day 10. The bound is
-    # the target itself; measured (2026-12-17) worst pair 0.15 deg and 0.22 %, chain 0.17 deg and
-    # 0.39 %. Seed 2 (worst pair 0.22 deg / 0.23 %, chain 0.25 deg / 0.36 %) left the suite for
-    # time; seed 0's chain comes nearer the bound.
-    seed = 0
+    # the target itself; measured (2026-12-17) worst pair 0.15 / 0.22 deg and 0.22 / 0.23 %, chain
+    # 0.17 / 0.25 deg and 0.39 / 0.36 % on seeds 0 / 2.
     params = GrowthParams(seed=seed)
     config = SyntheticConfig(growth=params, points_per_day=20000, point_noise_m=0.0005)
     clouds, poses, heights = [], [], []
