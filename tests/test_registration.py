@@ -31,6 +31,7 @@ from growsplat.synthetic import (
     placement,
     plant_height_m,
     plant_mesh,
+    stance,
 )
 from growsplat.synthetic.realism import with_motion
 
@@ -108,8 +109,8 @@ def test_a_moving_plant_registers_where_the_plant_stands():
     for d in (1, 2):
         mesh, T = plant_mesh(params, d), placement(params, d)
         pts, colors = day_point_cloud(mesh.transformed(T), config, np.random.default_rng(10 + d))
-        stance = T @ make_transform(rot_z(motion_yaw(params, d)), np.zeros(3))
-        days.append((Cloud(pts.astype(np.float64), colors.astype(np.float64)), stance, plant_height_m(mesh)))
+        days.append((Cloud(pts.astype(np.float64), colors.astype(np.float64)), stance(T, motion_yaw(params, d)),
+                     plant_height_m(mesh)))
     (older, S_o, _), (newer, S_n, height) = days
     assert abs(np.degrees(motion_yaw(params, 2) - motion_yaw(params, 1))) > 2.0
     result = register_pair(newer, older, CONFIG)

@@ -39,7 +39,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from growsplat.cloud import Cloud  # noqa: E402
-from growsplat.geometry import invert_transform, make_transform, rot_z, transform_error, transform_points  # noqa: E402
+from growsplat.geometry import invert_transform, transform_error, transform_points  # noqa: E402
 from growsplat.register.methods import FINE_METHODS, LEVELLING  # noqa: E402
 from growsplat.register.pair import PairConfig  # noqa: E402
 from growsplat.register.sequence import register_sequence  # noqa: E402
@@ -51,6 +51,7 @@ from growsplat.synthetic import (  # noqa: E402
     placement,
     plant_height_m,
     plant_mesh,
+    stance,
 )
 from growsplat.synthetic.dataset import realism_record  # noqa: E402
 from growsplat.synthetic.realism import REALISM, with_motion  # noqa: E402
@@ -80,7 +81,7 @@ def sampled_days(seed: int, days: int, points: int, noise_m: float, outliers: fl
         truth = organ_truth(params, d)
         record = {"leaves": truth["leaves"], "realism": realism_record(params, d, truth, None)}
         yaw = np.radians(record["realism"].get("motion_yaw_deg", 0.0))
-        poses.append((T, T @ make_transform(rot_z(yaw), np.zeros(3)), leaf_turns(record)))
+        poses.append((T, stance(T, yaw), leaf_turns(record)))
         heights.append(plant_height_m(mesh))
         centroids.append(plant_centroid(mesh))
     return clouds, poses, heights, centroids

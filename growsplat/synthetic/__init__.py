@@ -20,6 +20,7 @@ __getattr__, __all__ = lazy_exports(__name__, {
     "GrowthParams": "plant", "capture_ages_days": "plant", "capture_dates": "plant", "leaf_area_m2": "plant",
     "leaf_count": "plant", "motion_yaw": "plant", "organ_truth": "plant", "placement": "plant",
     "plant_height_m": "plant", "plant_mesh": "plant", "plant_mesh_at_age": "plant",
+    "stance": "plant",
     "DEFAULT_REALISM": "realism", "REALISM": "realism", "Realism": "realism",
     "Shading": "render", "render_day": "render",
 })  # fmt: skip

@@ -30,7 +30,7 @@ import torch
 
 from growsplat.cloud import Cloud
 from growsplat.data import is_date
-from growsplat.geometry import make_transform, rot_z, transform_points
+from growsplat.geometry import transform_points
 from growsplat.io.atomic import atomic_path, write_json
 from growsplat.io.cloud_io import write_labelled_cloud_ply
 from growsplat.io.halcon import write_halcon_rig
@@ -53,6 +53,7 @@ from growsplat.synthetic.plant import (
     plant_height_m,
     plant_mesh,
     plant_motion,
+    stance,
     stream_rng,
 )
 from growsplat.synthetic.realism import REALISM, Realism, preset_name, realistic_day, with_motion
@@ -116,8 +117,8 @@ class GroundTruthDay:
     @property
     def T_rig_stance(self) -> np.ndarray:
         """Where the plant itself stands (4x4, T_rig_plant turned by ``motion_yaw_deg`` about the
-        stem): a right registration between two days maps one day's stance onto the other's."""
-        return self.T_rig_plant @ make_transform(rot_z(np.radians(self.motion_yaw_deg)), np.zeros(3))
+        stem, plant.stance)."""
+        return stance(self.T_rig_plant, np.radians(self.motion_yaw_deg))
 
 
 def day_point_cloud(

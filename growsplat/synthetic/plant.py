@@ -573,6 +573,13 @@ def motion_yaw(params: GrowthParams, day_index: int) -> float:
     return twist_about_z(Vt.T @ np.diag([1.0, 1.0, d]) @ U.T)
 
 
+def stance(T_rig_plant: np.ndarray, yaw_rad: float) -> np.ndarray:
+    """Where a plant itself stands (4x4): its pot's placement T_rig_plant turned about the stem by
+    the day's :func:`motion_yaw` ``yaw_rad``; a right registration between two days maps one day's
+    stance onto the other's."""
+    return T_rig_plant @ make_transform(rot_z(yaw_rad), np.zeros(3))
+
+
 def organ_truth(params: GrowthParams, day_index: int) -> dict:
     """Organ-level ground truth of capture ``day_index`` in frame P (metres, degrees).
 
