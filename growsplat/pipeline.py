@@ -488,9 +488,10 @@ def _fill_day_record(record: DayRecord, folder: Path, registration: dict | None,
         record.growth_error = growth["reason"] or None
 
 
-def write_sequence(out: Path, records: list[DayRecord]) -> None:
+def write_sequence(out: Path, records: list[DayRecord], plots: bool = True) -> None:
     """transforms.json (per-day T_prev_k, T_W_k), summary.json and metrics.png of the sequence;
-    traits.csv, leaves.csv and traits.png once a day has traits."""
+    traits.csv, leaves.csv and traits.png once a day has traits. ``plots`` False leaves the two
+    PNGs as they are: run draws them once, after its last day (a second or two each, every day)."""
     from growsplat.render import plot_metrics
     from growsplat.traits.series import write_traits_tables
 
@@ -503,13 +504,14 @@ def write_sequence(out: Path, records: list[DayRecord]) -> None:
                  for r in rows],
     })  # fmt: skip
     write_json(out / "summary.json", {"days": rows, "failed": [r["date"] for r in rows if r["status"] != "ok"]})
-    plot_metrics([r for r in rows if r["status"] not in UNRECONSTRUCTED], out / "metrics.png")
+    if plots:
+        plot_metrics([r for r in rows if r["status"] not in UNRECONSTRUCTED], out / "metrics.png")
     # This run's days with traits, not every traits.json on disk: a day that lost its registration
     # since an earlier run keeps that run's file.
     measured = [(r.date, json.loads((out / r.date / "traits.json").read_text()))
                 for r in records if r.leaf_count is not None]  # fmt: skip
     if measured:
-        write_traits_tables(out, measured)
+        write_traits_tables(out, measured, plot=plots)
 
 
 def growth(plant: Plant, out: Path, keys: dict, records: list[DayRecord], orbit: list, config: RunConfig,
@@ -598,7 +600,7 @@ def run(plant_dir: Path, out: Path, config: RunConfig = RunConfig(), device=None
             except (UnusableDay, ReconstructionDiverged) as e:
                 record.status = "input_failed" if isinstance(e, UnusableDay) else "reconstruction_failed"
                 record.message = f"{day.date}: {e}"
-                write_sequence(out, records)
+                write_sequence(out, records, plots=False)
                 continue
             registration, traits, grown = register_day(plant, k, reference, out, keys, config, device, log), None, None
             if registration["ok"]:
@@ -617,7 +619,8 @@ def run(plant_dir: Path, out: Path, config: RunConfig = RunConfig(), device=None
                 record.status = "registration_failed"
                 record.message = f"{day.date}: registration to {target} failed: {registration['reason']}"
             _fill_day_record(record, folder, registration, T_W.get(k), traits, grown)
-            write_sequence(out, records)
+            write_sequence(out, records, plots=False)
+        write_sequence(out, records)
         if orbit is not None:
             growth(plant, out, keys, records, orbit, config, device)
             growth_daily(out, keys, records, orbit, config, device, log)

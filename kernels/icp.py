@@ -75,13 +75,13 @@ def add_normal_terms(acc: vec29d, J: vec6d, r: wp.float64, w: wp.float64) -> vec
 
 
 @wp.func
-def nearest_target(grid: wp.uint64, target: wp.array(dtype=wp.vec3d), p: wp.vec3d, near_distance: wp.float64,
-                   max_distance: wp.float64) -> int:
+def nearest_target(grid: wp.uint64, wide_grid: wp.uint64, target: wp.array(dtype=wp.vec3d), p: wp.vec3d,
+                   near_distance: wp.float64, max_distance: wp.float64) -> int:
     """Index of the target point nearest to p with d^2 < max_distance^2 (ties: lowest index), or -1.
 
-    Searched within ``near_distance`` first (exact when one is found there: every closer point was
-    visited) and within ``max_distance`` only for the rest, so the grid's cells can be small and
-    most queries visit few points."""
+    Searched within ``near_distance`` on ``grid`` (cells that wide) first, exact when one is found
+    there (every closer point was visited), and within ``max_distance`` on ``wide_grid`` (cells
+    that wide) only for the rest: a query visits the few cells its radius overlaps either way."""
     best = int(-1)
     best_d2 = near_distance * near_distance
     idx = int(0)
@@ -93,7 +93,7 @@ def nearest_target(grid: wp.uint64, target: wp.array(dtype=wp.vec3d), p: wp.vec3
             best = idx
     if best < 0 and near_distance < max_distance:
         best_d2 = max_distance * max_distance
-        wide = wp.hash_grid_query(grid, p, max_distance)
+        wide = wp.hash_grid_query(wide_grid, p, max_distance)
         while wp.hash_grid_query_next(wide, idx):
             d2 = wp.length_sq(p - target[idx])
             if d2 < best_d2 or (d2 == best_d2 and best >= 0 and idx < best):
@@ -105,6 +105,7 @@ def nearest_target(grid: wp.uint64, target: wp.array(dtype=wp.vec3d), p: wp.vec3
 @wp.kernel
 def icp_terms_kernel(
     grid: wp.uint64,
+    wide_grid: wp.uint64,
     source: wp.array(dtype=wp.vec3d),
     target: wp.array(dtype=wp.vec3d),
     target_normals: wp.array(dtype=wp.vec3d),
@@ -125,10 +126,11 @@ def icp_terms_kernel(
     """Per-pose normal equations of point-to-plane (lambda = 1) or coloured ICP (module doc).
 
     The nearest target point is searched within ``near_distance`` first (exact when one is found
-    there: every closer point was visited) and within ``max_distance`` only for the rest, so the
-    grid's cells can be small and most queries visit few points.
+    there: every closer point was visited) and within ``max_distance`` only for the rest
+    (:func:`nearest_target`), so most queries visit few points.
 
-    Inputs: hash grid over ``target``; poses (H,) mapping source into the target frame; intensity
+    Inputs: hash grids over ``target`` with cells ``near_distance`` (``grid``) and ``max_distance``
+    (``wide_grid``) wide; poses (H,) mapping source into the target frame; intensity
     and gradient arrays may be empty when lambda = 1; ``source_order`` (N,) a permutation of the
     source rows, best in cell order (a warp's threads then visit the same target cells). Thread t
     handles pose t // n_padded and the source row source_order[t % n_padded] (padding threads
@@ -148,7 +150,7 @@ def icp_terms_kernel(
             T[1, 0] * s[0] + T[1, 1] * s[1] + T[1, 2] * s[2] + T[1, 3],
             T[2, 0] * s[0] + T[2, 1] * s[1] + T[2, 2] * s[2] + T[2, 3],
         )
-        best = nearest_target(grid, target, p, near_distance, max_distance)
+        best = nearest_target(grid, wide_grid, target, p, near_distance, max_distance)
         best_d2 = wp.float64(0.0)
         if best >= 0:
             best_d2 = wp.length_sq(p - target[best])
@@ -274,6 +276,7 @@ def add_growth_terms(out: wp.array(dtype=wp.float64), base: int, Jg: vec6d, Js: 
 @wp.kernel
 def growth_terms_kernel(
     grid: wp.uint64,
+    wide_grid: wp.uint64,
     source: wp.array(dtype=wp.vec3d),
     target: wp.array(dtype=wp.vec3d),
     target_normals: wp.array(dtype=wp.vec3d),
@@ -327,7 +330,7 @@ def growth_terms_kernel(
     use_color = color_weight > wp.float64(0.0)
     if use_color:
         out_color_residual[i] = wp.float64(1.0e300)
-    best = nearest_target(grid, target, p, near_distance, max_distance)
+    best = nearest_target(grid, wide_grid, target, p, near_distance, max_distance)
     if best < 0:
         out_residual[i] = wp.float64(1.0e300)
         return
@@ -368,6 +371,7 @@ def growth_terms_kernel(
 
 def icp_terms(
     grid_id: int,
+    wide_grid_id: int,
     near_distance: float,
     source: "wp.array",
     target: "wp.array",
@@ -385,7 +389,8 @@ def icp_terms(
 ) -> np.ndarray:
     """Reduced normal-equation rows (H, 29) float64 for poses (H, 4, 4); see :func:`icp_terms_kernel`.
 
-    ``grid_id``: a hash grid over ``target`` (cells near ``near_distance`` wide); ``source_order``:
+    ``grid_id``, ``wide_grid_id``: hash grids over ``target`` with cells ``near_distance`` and
+    ``max_distance`` wide (:func:`nearest_target`); ``source_order``:
     the order the source rows are visited in (int32, a permutation; :func:`knn.query_order`)."""
     device = source.device
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
@@ -402,7 +407,7 @@ def icp_terms(
         icp_terms_kernel,
         dim=n_poses * n_padded,
         inputs=[
-            grid_id, source, target, target_normals,
+            grid_id, wide_grid_id, source, target, target_normals,
             source_intensity if source_intensity is not None else empty_f,
             target_intensity if target_intensity is not None else empty_f,
             target_gradient if target_gradient is not None else empty_v,
@@ -435,7 +440,7 @@ def unpack_normal_equations(row: np.ndarray) -> tuple[np.ndarray, np.ndarray, in
     return JTJ, row[JTR_OFFSET:COUNT_SLOT].copy(), int(round(row[COUNT_SLOT])), float(row[ERROR2_SLOT])
 
 
-def growth_terms(grid_id: int, near_distance: float, source: "wp.array", target: "wp.array",
+def growth_terms(grid_id: int, wide_grid_id: int, near_distance: float, source: "wp.array", target: "wp.array",
                  target_normals: "wp.array", sector_z0: np.ndarray, rho_min: float, max_distance: float,
                  kernel: str = "l2", kernel_k: float = 1.0, source_intensity: "wp.array | None" = None,
                  target_intensity: "wp.array | None" = None, target_gradient: "wp.array | None" = None,
@@ -459,7 +464,7 @@ def growth_terms(grid_id: int, near_distance: float, source: "wp.array", target:
         wp.launch(
             growth_terms_kernel,
             dim=len(source),
-            inputs=[grid_id, source, target, target_normals,
+            inputs=[grid_id, wide_grid_id, source, target, target_normals,
                     source_intensity if use_color else empty_f, target_intensity if use_color else empty_f,
                     target_gradient if use_color else empty_v,
                     wp.array(np.asarray(sector_z0, dtype=np.float64), dtype=wp.float64, device=device),

@@ -147,7 +147,8 @@ def test_growth_terms_match_a_dense_reference_and_recover_a_rigid_motion():
     prepared = PreparedTarget(target)
     p = source.points @ T_true[:3, :3].T + T_true[:3, 3] + [0.003, -0.002, 0.001]
     z0 = np.linspace(-0.05, 0.05, 6)
-    rows, residual, _, sector = icp_kernels.growth_terms(prepared.grid_id(0.02), 0.02, as_points(p), prepared.points,
+    rows, residual, _, sector = icp_kernels.growth_terms(prepared.grid_id(0.02), prepared.grid_id(0.06), 0.02,
+                                                      as_points(p), prepared.points,
                                                       prepared.normals, z0, 0.1, 0.06, "l2")
     A, b, count, _ = icp_kernels.growth_normal_equations(rows)
     d, j = cKDTree(target.points).query(p, distance_upper_bound=0.06)

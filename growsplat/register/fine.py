@@ -30,6 +30,9 @@ MULTISCALE_METHODS = (*METHODS, "growth")
 # gradient neighbourhood KDTreeSearchParamHybrid(2 * max_distance, 30).
 COLORED_LAMBDA = 0.968
 GRADIENT_NEIGHBOURS = 30
+# Nearest neighbours are looked for within this fraction of max_distance first, the rest within
+# max_distance, each on a hash grid of cells as wide as its radius (kernels/icp.py nearest_target).
+NEAR_FRACTION = 1.0 / 3.0
 
 
 @dataclass(frozen=True)
@@ -151,16 +154,15 @@ def icp_batch(
             target_intensity=prepared.intensity,
             target_gradient=prepared.gradient(max_distance),
         )
-    # Nearest neighbours are looked for within a third of max_distance first (see the kernel).
-    near = max_distance / 3.0
-    grid_id = prepared.grid_id(near)
+    near = NEAR_FRACTION * max_distance
+    grid_ids = prepared.grid_id(near), prepared.grid_id(max_distance)
     n_source = len(source)
     # Sources visited in cell order: a thread block then reads the same few target cells. The
     # source moves little between iterations, so its first order stays good.
     order = knn_kernels.query_order(prepared.grid(near), src)
 
     def evaluate(poses):
-        rows = icp_kernels.icp_terms(grid_id, near, src, prepared.points, prepared.normals, poses, max_distance,
+        rows = icp_kernels.icp_terms(*grid_ids, near, src, prepared.points, prepared.normals, poses, max_distance,
                                      lam, kernel, kernel_k, source_order=order, **extra)
         count = rows[:, icp_kernels.COUNT_SLOT]
         fitness = count / n_source
@@ -254,8 +256,8 @@ def growth_icp(source: Cloud, target: Cloud | PreparedTarget, init: np.ndarray, 
     start = time.perf_counter()
     source.require_points("ICP source", 1)
     prepared = target if isinstance(target, PreparedTarget) else PreparedTarget(target, device)
-    near = max_distance / 3.0
-    grid_id = prepared.grid_id(near)
+    near = NEAR_FRACTION * max_distance
+    grid_ids = prepared.grid_id(near), prepared.grid_id(max_distance)
     T = np.asarray(init, dtype=np.float64).copy()
     points = transform_points(T, source.points)
     z0 = np.zeros(model.sectors)
@@ -272,7 +274,7 @@ def growth_icp(source: Cloud, target: Cloud | PreparedTarget, init: np.ndarray, 
 
     def evaluate(pts, z0, scale, color_scale):
         extra = dict(color, color_k=color_scale) if color else {}
-        return icp_kernels.growth_terms(grid_id, near, as_points(pts, prepared.device), prepared.points,
+        return icp_kernels.growth_terms(*grid_ids, near, as_points(pts, prepared.device), prepared.points,
                                         prepared.normals, z0, model.axis_radius, max_distance, "tukey", scale,
                                         **extra)
 
@@ -326,6 +328,19 @@ def with_normals(cloud: Cloud, radius: float, device: str = "cpu") -> Cloud:
     return Cloud(cloud.points, cloud.colors, normals)
 
 
+def level_clouds(source: Cloud, target: Cloud, levels: list[ICPLevel],
+                 device: str = "cpu") -> list[tuple[Cloud, PreparedTarget]]:
+    """Each level's (source, target) of :func:`multiscale_icp`: both voxel-downsampled (voxel 0:
+    as given), the target with normals from the 30 nearest within max(2 voxels, max_distance) and
+    prepared on ``device``; built once for every start of a fine step."""
+    out = []
+    for level in levels:
+        src = voxel_downsample(source, level.voxel) if level.voxel > 0 else source
+        tgt = voxel_downsample(target, level.voxel) if level.voxel > 0 else target
+        out.append((src, PreparedTarget(with_normals(tgt, max(2.0 * level.voxel, level.max_distance), device), device)))
+    return out
+
+
 def multiscale_icp(
     source: Cloud,
     target: Cloud,
@@ -337,9 +352,9 @@ def multiscale_icp(
     device: str = "cpu",
     dofs: tuple[int, ...] | None = None,
     growth: GrowthModel | None = None,
+    scaled: list[tuple[Cloud, PreparedTarget]] | None = None,
 ) -> RegistrationResult:
-    """ICP level by level: both clouds voxel-downsampled, target normals from the 30 nearest within
-    max(2 voxels, max_distance).
+    """ICP level by level on :func:`level_clouds` (or ``scaled``, its result for these clouds).
 
     ``method`` "growth" runs :func:`growth_icp` with ``growth`` (its Tukey scale adapts to the
     residuals, floored at a quarter voxel; its photometric term only at the last level); otherwise
@@ -354,10 +369,7 @@ def multiscale_icp(
     T = np.asarray(init, dtype=np.float64)
     result = None
     total_iterations = 0
-    for level in levels:
-        src = voxel_downsample(source, level.voxel) if level.voxel > 0 else source
-        tgt = voxel_downsample(target, level.voxel) if level.voxel > 0 else target
-        tgt = with_normals(tgt, max(2.0 * level.voxel, level.max_distance), device)
+    for level, (src, tgt) in zip(levels, scaled or level_clouds(source, target, levels, device), strict=True):
         if method == "growth":
             # Texture is only informative at the finest scale (coarser voxels average it away and
             # their gradients, over many centimetres, pull the pose off).
@@ -365,7 +377,7 @@ def multiscale_icp(
             result = growth_icp(src, tgt, T, level.max_distance, model, level.criteria, level.voxel / 4.0, device,
                                 dofs)
         else:
-            use = method if (src.colors is not None and tgt.colors is not None) else "point_to_plane"
+            use = method if (src.colors is not None and tgt.intensity is not None) else "point_to_plane"
             result = icp(src, tgt, T, level.max_distance, method=use, kernel=kernel,
                          kernel_k=kernel_k_factor * level.max_distance,
                          criteria=level.criteria, device=device, dofs=dofs)

@@ -45,6 +45,7 @@ from growsplat.register.fine import (
     ICPLevel,
     PreparedTarget,
     kiss_icp,
+    level_clouds,
     multiscale_icp,
     with_normals,
 )
@@ -337,11 +338,12 @@ def fine_register(older: Cloud, newer: Cloud, T_coarse: np.ndarray, size: float,
     coloured = older.colors is not None and newer.colors is not None
     growth = GrowthModel(config.sectors, config.stem_radius * size, config.color_weight if coloured else 0.0)
     base = T_coarse[:3, 3]  # where the coarse answer puts the older stem base
+    scaled = level_clouds(older, newer, levels, device)
     best = None
     for yaw in config.fine_starts_deg:
         turn = make_transform(rot_z(np.radians(yaw)), base - rot_z(np.radians(yaw)) @ base)
         result = multiscale_icp(older, newer, turn @ T_coarse, levels, method=method, kernel=config.kernel,
-                                device=device, dofs=dofs, growth=growth)
+                                device=device, dofs=dofs, growth=growth, scaled=scaled)
         if best is None or result.fitness > best.fitness:
             best = result
     return best

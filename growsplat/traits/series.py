@@ -141,15 +141,15 @@ def traits_figure(plant: list[dict], leaves: list[dict]):
     return fig
 
 
-def write_traits_tables(out_dir, days: list[tuple[str, dict]]) -> None:
-    """traits.csv, leaves.csv and traits.png in ``out_dir`` from (date, traits.json) per day."""
+def write_traits_tables(out_dir, days: list[tuple[str, dict]], plot: bool = True) -> None:
+    """traits.csv, leaves.csv and (``plot``) traits.png in ``out_dir`` from (date, traits.json) per day."""
     from pathlib import Path
 
     out_dir = Path(out_dir)
     plant, leaves = plant_rows(days), leaf_rows(days)
     write_csv(out_dir / "traits.csv", plant, plant_csv_columns())
     write_csv(out_dir / "leaves.csv", leaves, leaf_csv_columns())
-    if plant:
+    if plot and plant:
         fig = traits_figure(plant, leaves)
         with atomic_path(out_dir / "traits.png", suffix=".png") as tmp:
             fig.savefig(tmp, format="png")
