@@ -431,13 +431,16 @@ def color_gradients(points, normals, intensity, nbr_index, nbr_count) -> "wp.arr
     return out
 
 
-def unpack_normal_equations(row: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, float]:
-    """(JTJ (6, 6), JTr (6,), correspondence count, sum of squared distances) from one reduced row."""
-    JTJ = np.zeros((6, 6))
+def unpack_normal_equations(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(JTJ (H, 6, 6), JTr (H, 6), correspondence counts (H,) int, sums of squared distances (H,))
+    from reduced rows (H, 29)."""
+    rows = np.asarray(rows, dtype=np.float64).reshape(-1, N_TERMS)
     iu = np.triu_indices(6)
-    JTJ[iu] = row[:JTR_OFFSET]
-    JTJ = JTJ + np.triu(JTJ, 1).T
-    return JTJ, row[JTR_OFFSET:COUNT_SLOT].copy(), int(round(row[COUNT_SLOT])), float(row[ERROR2_SLOT])
+    JTJ = np.zeros((len(rows), 6, 6))
+    JTJ[:, iu[0], iu[1]] = rows[:, :JTR_OFFSET]
+    JTJ = JTJ + np.triu(JTJ, 1).transpose(0, 2, 1)
+    counts = np.rint(rows[:, COUNT_SLOT]).astype(int)
+    return JTJ, rows[:, JTR_OFFSET:COUNT_SLOT].copy(), counts, rows[:, ERROR2_SLOT].copy()
 
 
 def growth_terms(grid_id: int, wide_grid_id: int, near_distance: float, source: "wp.array", target: "wp.array",

@@ -174,23 +174,22 @@ def icp_batch(
     iterations = np.zeros(len(poses), dtype=int)
     steps = np.zeros(len(poses))
     active = np.arange(len(poses))
+    free = np.asarray(dofs if dofs is not None else range(6), dtype=int)
     for _ in range(criteria.max_iteration):
         if len(active) == 0:
             break
-        for h in active:
-            JTJ, JTr, count, _ = icp_kernels.unpack_normal_equations(rows[h])
-            steps[h] = 0.0
-            if count == 0:
-                continue
-            free = list(dofs) if dofs is not None else list(range(6))
-            x = np.zeros(6)
-            A, b = JTJ[np.ix_(free, free)], -JTr[free]
-            try:
-                x[free] = np.linalg.solve(A, b)
-            except np.linalg.LinAlgError:
-                x[free] = np.linalg.lstsq(A, b, rcond=None)[0]
-            poses[h] = vector6_to_transform(x) @ poses[h]
-            steps[h] = np.linalg.norm(x[3:]) + np.linalg.norm(x[:3]) * criteria.step_radius
+        JTJ, JTr, count, _ = icp_kernels.unpack_normal_equations(rows[active])
+        x = np.zeros((len(active), 6))
+        found = count > 0
+        A, b = JTJ[np.ix_(found, free, free)], -JTr[np.ix_(found, free)]
+        try:
+            x[np.ix_(found, free)] = np.linalg.solve(A, b[..., None])[..., 0]
+        except np.linalg.LinAlgError:  # one singular system: each on its own, lstsq where singular
+            x[np.ix_(found, free)] = [solve_or_lstsq(a, v) for a, v in zip(A, b)]
+        for h, xh, ok in zip(active, x, found):
+            if ok:
+                poses[h] = vector6_to_transform(xh) @ poses[h]
+        steps[active] = np.linalg.norm(x[:, 3:], axis=1) + np.linalg.norm(x[:, :3], axis=1) * criteria.step_radius
         new_rows, new_fitness, new_rmse = evaluate(poses[active])
         iterations[active] += 1
         done = (np.abs(new_fitness - fitness[active]) < criteria.relative_fitness) & (
@@ -204,6 +203,14 @@ def icp_batch(
         RegistrationResult(poses[h].copy(), float(fitness[h]), float(rmse[h]), seconds, iterations=int(iterations[h]))
         for h in range(len(poses))
     ]
+
+
+def solve_or_lstsq(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x with A x = b; the least-squares x where A is singular."""
+    try:
+        return np.linalg.solve(A, b)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(A, b, rcond=None)[0]
 
 
 def icp(source: Cloud, target: Cloud | PreparedTarget, init: np.ndarray, max_distance: float,
