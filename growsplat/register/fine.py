@@ -31,7 +31,7 @@ MULTISCALE_METHODS = (*METHODS, "growth")
 COLORED_LAMBDA = 0.968
 GRADIENT_NEIGHBOURS = 30
 # Nearest neighbours are looked for within this fraction of max_distance first, the rest within
-# max_distance, each on a hash grid of cells as wide as its radius (kernels/icp.py nearest_target).
+# max_distance (PreparedTarget.search_grids).
 NEAR_FRACTION = 1.0 / 3.0
 
 
@@ -101,6 +101,13 @@ class PreparedTarget:
     def grid_id(self, cell: float) -> int:
         return self.grid(cell).grid.id
 
+    def search_grids(self, max_distance: float) -> tuple[float, tuple[int, int]]:
+        """(near distance, (near grid id, wide grid id)) of the nearest-target search within
+        ``max_distance`` (kernels/icp.py nearest_target): ``NEAR_FRACTION`` of it first, each pass
+        on a grid of cells as wide as its radius."""
+        near = NEAR_FRACTION * max_distance
+        return near, (self.grid_id(near), self.grid_id(max_distance))
+
     def gradient(self, max_distance: float):
         """Tangent-plane intensity gradients from the 30 nearest within 2 * max_distance (as Open3D)."""
         if self.intensity is None:
@@ -154,8 +161,7 @@ def icp_batch(
             target_intensity=prepared.intensity,
             target_gradient=prepared.gradient(max_distance),
         )
-    near = NEAR_FRACTION * max_distance
-    grid_ids = prepared.grid_id(near), prepared.grid_id(max_distance)
+    near, grid_ids = prepared.search_grids(max_distance)
     n_source = len(source)
     # Sources visited in cell order: a thread block then reads the same few target cells. The
     # source moves little between iterations, so its first order stays good.
@@ -263,8 +269,7 @@ def growth_icp(source: Cloud, target: Cloud | PreparedTarget, init: np.ndarray, 
     start = time.perf_counter()
     source.require_points("ICP source", 1)
     prepared = target if isinstance(target, PreparedTarget) else PreparedTarget(target, device)
-    near = NEAR_FRACTION * max_distance
-    grid_ids = prepared.grid_id(near), prepared.grid_id(max_distance)
+    near, grid_ids = prepared.search_grids(max_distance)
     T = np.asarray(init, dtype=np.float64).copy()
     points = transform_points(T, source.points)
     z0 = np.zeros(model.sectors)
