@@ -23,8 +23,11 @@ and added atomically into the output rows, so the host reads back only H x 29 do
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
+from growsplat.kernels.threads import over_chunks
 from growsplat.warp_runtime import init
 
 wp = init()
@@ -35,6 +38,8 @@ JTR_OFFSET = wp.constant(21)
 COUNT_SLOT = wp.constant(27)
 ERROR2_SLOT = wp.constant(28)
 CUDA_BLOCK = 128
+# Fewer (pose, point) queries than this a chunk cost more in thread start than they save.
+MIN_CHUNK_QUERIES = 4096
 
 vec6d = wp.types.vector(length=6, dtype=wp.float64)
 vec29d = wp.types.vector(length=N_TERMS, dtype=wp.float64)
@@ -102,81 +107,94 @@ def nearest_target(grid: wp.uint64, wide_grid: wp.uint64, target: wp.array(dtype
     return best
 
 
-@wp.kernel
-def icp_terms_kernel(
-    grid: wp.uint64,
-    wide_grid: wp.uint64,
-    source: wp.array(dtype=wp.vec3d),
-    target: wp.array(dtype=wp.vec3d),
-    target_normals: wp.array(dtype=wp.vec3d),
-    source_intensity: wp.array(dtype=wp.float64),
-    target_intensity: wp.array(dtype=wp.float64),
-    target_gradient: wp.array(dtype=wp.vec3d),
-    poses: wp.array(dtype=wp.mat44d),
-    source_order: wp.array(dtype=wp.int32),
-    n_source: wp.int32,
-    n_padded: wp.int32,
-    near_distance: wp.float64,
-    max_distance: wp.float64,
-    lambda_geometric: wp.float64,
-    kernel_kind: wp.int32,
-    kernel_k: wp.float64,
-    out: wp.array(dtype=wp.float64),
-):
-    """Per-pose normal equations of point-to-plane (lambda = 1) or coloured ICP (module doc).
+@functools.cache
+def icp_terms_kernel(tiled: bool) -> "wp.Kernel":
+    """The kernel of :func:`icp_terms`, its block's sums reduced with tiles (``tiled``, for CUDA
+    blocks of CUDA_BLOCK threads) or each thread's terms added atomically (the CPU's blocks of one
+    thread, the same sums: the CPU's tile arena is one per module, so tiled launches could not run
+    side by side on the cores)."""
 
-    The nearest target point is searched within ``near_distance`` first (exact when one is found
-    there: every closer point was visited) and within ``max_distance`` only for the rest
-    (:func:`nearest_target`), so most queries visit few points.
+    @wp.kernel(name=f"icp_terms_{'tiled' if tiled else 'atomic'}_kernel", module="unique", enable_backward=False)
+    def kernel(
+        grid: wp.uint64,
+        wide_grid: wp.uint64,
+        source: wp.array(dtype=wp.vec3d),
+        target: wp.array(dtype=wp.vec3d),
+        target_normals: wp.array(dtype=wp.vec3d),
+        source_intensity: wp.array(dtype=wp.float64),
+        target_intensity: wp.array(dtype=wp.float64),
+        target_gradient: wp.array(dtype=wp.vec3d),
+        poses: wp.array(dtype=wp.mat44d),
+        source_order: wp.array(dtype=wp.int32),
+        n_source: wp.int32,
+        n_padded: wp.int32,
+        near_distance: wp.float64,
+        max_distance: wp.float64,
+        lambda_geometric: wp.float64,
+        kernel_kind: wp.int32,
+        kernel_k: wp.float64,
+        out: wp.array(dtype=wp.float64),
+    ):
+        """Per-pose normal equations of point-to-plane (lambda = 1) or coloured ICP (module doc).
 
-    Inputs: hash grids over ``target`` with cells ``near_distance`` (``grid``) and ``max_distance``
-    (``wide_grid``) wide; poses (H,) mapping source into the target frame; intensity
-    and gradient arrays may be empty when lambda = 1; ``source_order`` (N,) a permutation of the
-    source rows, best in cell order (a warp's threads then visit the same target cells). Thread t
-    handles pose t // n_padded and the source row source_order[t % n_padded] (padding threads
-    contribute zero). Output: ``out`` (H * 29,)
-    accumulated (zero it before the launch).
-    """
-    t = wp.tid()
-    h = t // n_padded
-    slot = t - h * n_padded
-    acc = vec29d()
-    if slot < n_source:
-        i = source_order[slot]
-        T = poses[h]
-        s = source[i]
-        p = wp.vec3d(
-            T[0, 0] * s[0] + T[0, 1] * s[1] + T[0, 2] * s[2] + T[0, 3],
-            T[1, 0] * s[0] + T[1, 1] * s[1] + T[1, 2] * s[2] + T[1, 3],
-            T[2, 0] * s[0] + T[2, 1] * s[1] + T[2, 2] * s[2] + T[2, 3],
-        )
-        best = nearest_target(grid, wide_grid, target, p, near_distance, max_distance)
-        best_d2 = wp.float64(0.0)
-        if best >= 0:
-            best_d2 = wp.length_sq(p - target[best])
-        if best >= 0:
-            q = target[best]
-            n = target_normals[best]
-            acc[COUNT_SLOT] = wp.float64(1.0)
-            acc[ERROR2_SLOT] = best_d2
-            sg = wp.sqrt(lambda_geometric)
-            c = wp.cross(p, n)
-            Jg = vec6d(sg * c[0], sg * c[1], sg * c[2], sg * n[0], sg * n[1], sg * n[2])
-            rg = sg * wp.dot(p - q, n)
-            acc = add_normal_terms(acc, Jg, rg, robust_weight(rg, kernel_kind, kernel_k))
-            if lambda_geometric < wp.float64(1.0):
-                sc = wp.sqrt(wp.float64(1.0) - lambda_geometric)
-                grad = target_gradient[best]
-                p_proj = p - wp.dot(p - q, n) * n
-                predicted = wp.dot(grad, p_proj - q) + target_intensity[best]
-                g = -(grad - wp.dot(grad, n) * n)
-                gc = wp.cross(p, g)
-                Jc = vec6d(sc * gc[0], sc * gc[1], sc * gc[2], sc * g[0], sc * g[1], sc * g[2])
-                rc = sc * (source_intensity[i] - predicted)
-                acc = add_normal_terms(acc, Jc, rc, robust_weight(rc, kernel_kind, kernel_k))
-    tile = wp.tile(acc)
-    total = wp.tile_sum(tile, axis=1)
-    wp.tile_atomic_add(out, total, offset=h * N_TERMS)
+        The nearest target point is searched within ``near_distance`` first (exact when one is found
+        there: every closer point was visited) and within ``max_distance`` only for the rest
+        (:func:`nearest_target`), so most queries visit few points.
+
+        Inputs: hash grids over ``target`` with cells ``near_distance`` (``grid``) and ``max_distance``
+        (``wide_grid``) wide; poses (H,) mapping source into the target frame; intensity
+        and gradient arrays may be empty when lambda = 1; ``source_order`` (N,) a permutation of the
+        source rows, best in cell order (a warp's threads then visit the same target cells). Thread t
+        handles pose t // n_padded and the source row source_order[t % n_padded] (padding threads
+        contribute zero). Output: ``out`` (H * 29,)
+        accumulated (zero it before the launch).
+        """
+        t = wp.tid()
+        h = t // n_padded
+        slot = t - h * n_padded
+        acc = vec29d()
+        if slot < n_source:
+            i = source_order[slot]
+            T = poses[h]
+            s = source[i]
+            p = wp.vec3d(
+                T[0, 0] * s[0] + T[0, 1] * s[1] + T[0, 2] * s[2] + T[0, 3],
+                T[1, 0] * s[0] + T[1, 1] * s[1] + T[1, 2] * s[2] + T[1, 3],
+                T[2, 0] * s[0] + T[2, 1] * s[1] + T[2, 2] * s[2] + T[2, 3],
+            )
+            best = nearest_target(grid, wide_grid, target, p, near_distance, max_distance)
+            best_d2 = wp.float64(0.0)
+            if best >= 0:
+                best_d2 = wp.length_sq(p - target[best])
+            if best >= 0:
+                q = target[best]
+                n = target_normals[best]
+                acc[COUNT_SLOT] = wp.float64(1.0)
+                acc[ERROR2_SLOT] = best_d2
+                sg = wp.sqrt(lambda_geometric)
+                c = wp.cross(p, n)
+                Jg = vec6d(sg * c[0], sg * c[1], sg * c[2], sg * n[0], sg * n[1], sg * n[2])
+                rg = sg * wp.dot(p - q, n)
+                acc = add_normal_terms(acc, Jg, rg, robust_weight(rg, kernel_kind, kernel_k))
+                if lambda_geometric < wp.float64(1.0):
+                    sc = wp.sqrt(wp.float64(1.0) - lambda_geometric)
+                    grad = target_gradient[best]
+                    p_proj = p - wp.dot(p - q, n) * n
+                    predicted = wp.dot(grad, p_proj - q) + target_intensity[best]
+                    g = -(grad - wp.dot(grad, n) * n)
+                    gc = wp.cross(p, g)
+                    Jc = vec6d(sc * gc[0], sc * gc[1], sc * gc[2], sc * g[0], sc * g[1], sc * g[2])
+                    rc = sc * (source_intensity[i] - predicted)
+                    acc = add_normal_terms(acc, Jc, rc, robust_weight(rc, kernel_kind, kernel_k))
+        if wp.static(tiled):
+            tile = wp.tile(acc)
+            total = wp.tile_sum(tile, axis=1)
+            wp.tile_atomic_add(out, total, offset=h * N_TERMS)
+        else:
+            for j in range(N_TERMS):
+                wp.atomic_add(out, h * N_TERMS + j, acc[j])
+
+    return kernel
 
 
 @wp.kernel
@@ -403,22 +421,28 @@ def icp_terms(
     if lambda_geometric < 1.0 and (source_intensity is None or target_intensity is None or target_gradient is None):
         raise ValueError("coloured ICP (lambda_geometric < 1) needs source/target intensities and target gradients")
     out = wp.zeros(n_poses * N_TERMS, dtype=wp.float64, device=device)
-    wp.launch(
-        icp_terms_kernel,
-        dim=n_poses * n_padded,
-        inputs=[
-            grid_id, wide_grid_id, source, target, target_normals,
-            source_intensity if source_intensity is not None else empty_f,
-            target_intensity if target_intensity is not None else empty_f,
-            target_gradient if target_gradient is not None else empty_v,
-            wp.array(poses, dtype=wp.mat44d, device=device), source_order,
-            n, n_padded, float(min(near_distance, max_distance)), float(max_distance), float(lambda_geometric),
-            ROBUST_KERNELS[kernel], float(kernel_k),
-        ],
-        outputs=[out],
-        block_dim=block,
-        device=device,
-    )
+    pose_array = wp.array(poses, dtype=wp.mat44d, device=device)
+
+    def launch(lo: int, hi: int) -> None:
+        wp.launch(
+            icp_terms_kernel(device.is_cuda),
+            dim=(hi - lo) * n_padded,
+            inputs=[
+                grid_id, wide_grid_id, source, target, target_normals,
+                source_intensity if source_intensity is not None else empty_f,
+                target_intensity if target_intensity is not None else empty_f,
+                target_gradient if target_gradient is not None else empty_v,
+                pose_array[lo:hi], source_order,
+                n, n_padded, float(min(near_distance, max_distance)), float(max_distance), float(lambda_geometric),
+                ROBUST_KERNELS[kernel], float(kernel_k),
+            ],
+            outputs=[out[lo * N_TERMS:hi * N_TERMS]],
+            block_dim=block,
+            device=device,
+        )
+
+    # Each pose's row is summed by its own threads, so poses split across the CPU's cores.
+    over_chunks(n_poses, device.is_cuda, launch, min_chunk=max(1, MIN_CHUNK_QUERIES // max(n, 1)))
     return out.numpy().reshape(n_poses, N_TERMS)
 
 
@@ -431,14 +455,19 @@ def color_gradients(points, normals, intensity, nbr_index, nbr_count) -> "wp.arr
     return out
 
 
+def symmetric(upper: np.ndarray, n: int) -> np.ndarray:
+    """(K, n, n) symmetric matrices from their upper triangles (K, n (n + 1) / 2), row by row."""
+    iu = np.triu_indices(n)
+    M = np.zeros((len(upper), n, n))
+    M[:, iu[0], iu[1]] = upper
+    return M + np.triu(M, 1).transpose(0, 2, 1)
+
+
 def unpack_normal_equations(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(JTJ (H, 6, 6), JTr (H, 6), correspondence counts (H,) int, sums of squared distances (H,))
     from reduced rows (H, 29)."""
     rows = np.asarray(rows, dtype=np.float64).reshape(-1, N_TERMS)
-    iu = np.triu_indices(6)
-    JTJ = np.zeros((len(rows), 6, 6))
-    JTJ[:, iu[0], iu[1]] = rows[:, :JTR_OFFSET]
-    JTJ = JTJ + np.triu(JTJ, 1).transpose(0, 2, 1)
+    JTJ = symmetric(rows[:, :JTR_OFFSET], 6)
     counts = np.rint(rows[:, COUNT_SLOT]).astype(int)
     return JTJ, rows[:, JTR_OFFSET:COUNT_SLOT].copy(), counts, rows[:, ERROR2_SLOT].copy()
 
@@ -488,20 +517,16 @@ def growth_normal_equations(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, i
     size = 6 + m * n_sectors
     A = np.zeros((size, size))
     b = np.zeros(size)
-    iu6, ium = np.triu_indices(6), np.triu_indices(m)
-    for s, row in enumerate(rows):
-        G = np.zeros((6, 6))
-        G[iu6] = row[:int(GS_OFFSET)]
-        A[:6, :6] += G + np.triu(G, 1).T
-        b[:6] += row[int(JTRG_OFFSET):int(JTRG_OFFSET) + 6]
-        if s == n_sectors:
-            continue
+    # The global block sums every row's in row order, as the sectors' points were added.
+    A[:6, :6] = symmetric(rows[:, :int(GS_OFFSET)], 6).sum(axis=0)
+    b[:6] = rows[:, int(JTRG_OFFSET):int(JTRG_OFFSET) + 6].sum(axis=0)
+    sectors = rows[:n_sectors]
+    GS = sectors[:, int(GS_OFFSET):int(SS_OFFSET)].reshape(n_sectors, 6, m)
+    A[:6, 6:] = GS.transpose(1, 0, 2).reshape(6, m * n_sectors)
+    A[6:, :6] = A[:6, 6:].T
+    S = symmetric(sectors[:, int(SS_OFFSET):int(JTRG_OFFSET)], m)
+    for s in range(n_sectors):
         o = 6 + m * s
-        GS = row[int(GS_OFFSET):int(SS_OFFSET)].reshape(6, m)
-        A[:6, o:o + m] = GS
-        A[o:o + m, :6] = GS.T
-        S = np.zeros((m, m))
-        S[ium] = row[int(SS_OFFSET):int(JTRG_OFFSET)]
-        A[o:o + m, o:o + m] = S + np.triu(S, 1).T
-        b[o:o + m] = row[int(JTRS_OFFSET):int(GROWTH_COUNT)]
+        A[o:o + m, o:o + m] = S[s]
+    b[6:] = sectors[:, int(JTRS_OFFSET):int(GROWTH_COUNT)].reshape(-1)
     return A, b, int(round(rows[:, int(GROWTH_COUNT)].sum())), float(rows[:, int(GROWTH_ERROR2)].sum())

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from growsplat.kernels.threads import over_chunks
 from growsplat.warp_runtime import init
 
 wp = init()
@@ -34,6 +35,9 @@ MAX_CELLS_PER_AXIS = 128
 # 98 registers at k = 16, 174 at k = 32, no spills); larger k keep it in the output row
 # (``knn_kernel``), slower but with no per-k kernel to compile.
 MAX_REGISTER_K = 32
+
+# Queries a CPU chunk takes at least (kernels/threads.py): fewer cost more in thread start than they save.
+MIN_CHUNK = 2048
 
 # Threads of the bounds reduction: each folds a strided slice, then one atomic per thread.
 BOUNDS_THREADS = 4096
@@ -323,7 +327,12 @@ def knn_pass(grid: PointGrid, queries: "wp.array", active: "wp.array", radius: f
         kernel, inputs = knn_register_kernel(k), [grid.grid.id, grid.points, queries, active, radius]
     else:
         kernel, inputs = knn_kernel, [grid.grid.id, grid.points, queries, active, radius, k]
-    wp.launch(kernel, dim=len(active), inputs=inputs, outputs=[out_index, out_dist2, in_ball], device=queries.device)
+
+    def launch(lo: int, hi: int) -> None:
+        wp.launch(kernel, dim=hi - lo, inputs=[*inputs[:3], active[lo:hi], *inputs[4:]],
+                  outputs=[out_index, out_dist2, in_ball], device=queries.device)
+
+    over_chunks(len(active), queries.device.is_cuda, launch, MIN_CHUNK)
 
 
 def knn(points: "wp.array", queries: "wp.array", k: int, radius: float | None = None):
@@ -381,8 +390,9 @@ def radius_count(points: "wp.array", queries: "wp.array", radius: float, grid: P
     counts = wp.zeros(nq + 1, dtype=wp.int32, device=device)
     if nq and len(points):
         grid = grid or build_grid(points, radius)
-        wp.launch(radius_count_kernel, dim=nq, inputs=[grid.grid.id, points, queries, float(radius)],
-                  outputs=[counts], device=device)
+        over_chunks(nq, device.is_cuda, lambda lo, hi: wp.launch(
+            radius_count_kernel, dim=hi - lo, inputs=[grid.grid.id, points, queries[lo:hi], float(radius)],
+            outputs=[counts[lo:hi]], device=device), MIN_CHUNK)
     return counts
 
 
@@ -402,8 +412,10 @@ def radius_search(points: "wp.array", queries: "wp.array", radius: float):
     index = wp.empty(total, dtype=wp.int32, device=device)
     dist2 = wp.empty(total, dtype=wp.float64, device=device)
     if total:
-        wp.launch(radius_fill_kernel, dim=nq, inputs=[grid.grid.id, points, queries, float(radius), offsets],
-                  outputs=[index, dist2], device=device)
+        over_chunks(nq, device.is_cuda, lambda lo, hi: wp.launch(
+            radius_fill_kernel, dim=hi - lo, inputs=[grid.grid.id, points, queries[lo:hi], float(radius),
+                                                     offsets[lo:hi]],
+            outputs=[index, dist2], device=device), MIN_CHUNK)
     return offsets, index, dist2
 
 

@@ -107,6 +107,27 @@ def test_batch_equals_single_runs():
         assert b.iterations == single.iterations
 
 
+def test_poses_split_over_cpu_cores_give_the_one_launch_sums(monkeypatch):
+    # kernels/threads.py: each pose's row is summed by its own threads, so the rows may not depend on
+    # how the poses are cut into chunks (on a 2-core machine: 8 chunks; forced to 1 and to 20 here).
+    from growsplat.kernels import threads
+
+    source, target, _ = textured_sheet(np.random.default_rng(8))
+    rng = np.random.default_rng(9)
+    inits = np.stack([make_transform(rotvec_to_rotmat(rng.normal(0, 0.05, 3)), rng.normal(0, 0.01, 3))
+                      for _ in range(40)])
+    rows = {}
+    for cores in (1, 5):
+        monkeypatch.setattr(threads, "cpu_cores", lambda cores=cores: cores)
+        rows[cores] = [(r.T_target_source, r.fitness, r.inlier_rmse)
+                       for r in icp_batch(source, target, inits, 0.05, criteria=ICPCriteria(max_iteration=5))]
+    assert len(threads.chunks(40, 5 * threads.CHUNKS_PER_CORE, 1)) == 20
+    for (T1, f1, e1), (T5, f5, e5) in zip(rows[1], rows[5]):
+        np.testing.assert_array_equal(T1, T5)
+        assert (f1, e1) == (f5, e5)
+    assert min(f for _, f, _ in rows[1]) > 0.5
+
+
 def test_kiss_icp_alternative_converges():
     source, target, T_true = textured_sheet(np.random.default_rng(6))
     result = kiss_icp(source, target, np.eye(4), max_distance=0.05, voxel=0.01)

@@ -133,6 +133,43 @@ def test_voxel_downsample_means():
     np.testing.assert_allclose(out.colors[order], [[0.5, 0.5, 0], [0, 0, 1.0]])
 
 
+def test_voxel_downsample_matches_a_per_voxel_loop():
+    rng = np.random.default_rng(6)
+    pts = random_cloud(rng, 5000)
+    normals = rng.normal(size=pts.shape)
+    out = voxel_downsample(Cloud(pts, rng.random(pts.shape), normals), 0.05)
+    cells = {}
+    for i, key in enumerate(map(tuple, np.floor((pts - pts.min(axis=0)) / 0.05).astype(int))):
+        cells.setdefault(key, []).append(i)
+    keys = sorted(cells)  # Open3D's and the old code's order: voxels in (i, j, k) order
+    assert len(out) == len(keys)
+    np.testing.assert_allclose(out.points, [pts[cells[k]].mean(axis=0) for k in keys], rtol=0, atol=1e-15)
+    mean_normals = np.array([normals[cells[k]].mean(axis=0) for k in keys])
+    np.testing.assert_allclose(out.normals, mean_normals / np.linalg.norm(mean_normals, axis=1, keepdims=True),
+                               atol=1e-12)
+
+
+def test_searches_split_over_cpu_cores_give_the_one_launch_answer(monkeypatch):
+    # kernels/threads.py cuts a launch over its queries; forced here to one chunk and to many.
+    from growsplat.kernels import threads
+
+    rng = np.random.default_rng(7)
+    pts = random_cloud(rng, 20000)
+    queries = pts[rng.choice(len(pts), 9000)] + rng.normal(0, 0.01, (9000, 3))
+    answers = {}
+    for cores in (1, 3):
+        monkeypatch.setattr(threads, "cpu_cores", lambda cores=cores: cores)
+        index, dist = knn(pts, 16, queries)
+        answers[cores] = index, dist, radius_neighbors(pts, 0.02, queries)
+    assert len(threads.chunks(9000, 3 * threads.CHUNKS_PER_CORE, knn_kernels.MIN_CHUNK)) == 4
+    np.testing.assert_array_equal(answers[1][0], answers[3][0])
+    np.testing.assert_array_equal(answers[1][1], answers[3][1])
+    ref = cKDTree(pts).query_ball_point(queries, 0.02)
+    for a, b, c in zip(answers[1][2], answers[3][2], ref):
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(a, np.sort(c))
+
+
 def knn_inputs() -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(5)
     return random_cloud(rng, 20000), rng.uniform(-0.5, 1.5, (5000, 3))

@@ -83,14 +83,15 @@ def voxel_downsample(cloud: Cloud, voxel: float) -> Cloud:
         raise ValueError(f"voxel size must be positive, got {voxel}")
     if len(cloud) == 0:
         return cloud
-    keys = np.floor((cloud.points - cloud.points.min(axis=0)) / voxel).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
+    cells = np.floor((cloud.points - cloud.points.min(axis=0)) / voxel).astype(np.int64)
+    # One integer a voxel, in the lexicographic order of its (i, j, k): a 1-D unique is ~10x faster.
+    span = cells.max(axis=0) + 1
+    keys = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
 
     def mean(a):
-        out = np.zeros((len(counts), 3))
-        np.add.at(out, inverse, a)
-        return out / counts[:, None]
+        sums = [np.bincount(inverse, weights=a[:, c], minlength=len(counts)) for c in range(3)]
+        return np.stack(sums, axis=1) / counts[:, None]
 
     normals = None
     if cloud.normals is not None:
