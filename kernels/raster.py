@@ -17,6 +17,7 @@ import warp as wp
 
 from growsplat.camera import PinholeCamera
 from growsplat.kernels import raster_backward, raster_composite, raster_project
+from growsplat.kernels.threads import over_chunks
 from growsplat.warp_runtime import init, warp_device
 
 init()
@@ -24,6 +25,8 @@ init()
 TILE = int(raster_composite.TILE)
 TILE_PIXELS = int(raster_composite.TILE_PIXELS)
 NEAR_M = 0.01  # near plane [m]: Gaussians with camera depth z <= NEAR_M are culled
+# Tiles a CPU chunk of the forward composite takes at least (a chunk's start costs ~0.1 ms).
+MIN_CHUNK_TILES = 8
 FOV_CLAMP = 1.3  # the Jacobian is evaluated at x/z, y/z clamped to 1.3 x the image's half field of view
 
 
@@ -292,21 +295,22 @@ def composite(bins: Bins, records: torch.Tensor, view: View, background: torch.T
     depth = torch.empty(h, w, device=device)
     transmittance = torch.empty(h, w, device=device)
     last = torch.empty(h, w, dtype=torch.int32, device=device)
+    lists = _tile_lists(bins, records, view, background)
+    outputs = [
+        _wp(rgb.view(-1, 3), wp.vec3),
+        _wp(alpha.view(-1), wp.float32),
+        _wp(depth.view(-1), wp.float32),
+        _wp(transmittance.view(-1), wp.float32),
+        _wp(last.view(-1), wp.int32),
+    ]
+
+    def launch(lo: int, hi: int) -> None:
+        wp.launch(raster_composite.composite_forward, dim=(hi - lo) * TILE_PIXELS, inputs=[lists, lo],
+                  outputs=outputs, block_dim=TILE_PIXELS, device=warp_device(device))
+
     with on_torch_stream(device):
-        wp.launch(
-            raster_composite.composite_forward,
-            dim=view.num_tiles * TILE_PIXELS,
-            inputs=[_tile_lists(bins, records, view, background)],
-            outputs=[
-                _wp(rgb.view(-1, 3), wp.vec3),
-                _wp(alpha.view(-1), wp.float32),
-                _wp(depth.view(-1), wp.float32),
-                _wp(transmittance.view(-1), wp.float32),
-                _wp(last.view(-1), wp.int32),
-            ],
-            block_dim=TILE_PIXELS,
-            device=warp_device(device),
-        )
+        # Each pixel is its own thread's: on the CPU runs of tiles share the cores (kernels/threads.py).
+        over_chunks(view.num_tiles, device.type == "cuda", launch, MIN_CHUNK_TILES)
     return rgb, alpha, depth, transmittance, last
 
 

@@ -151,21 +151,23 @@ def tile_ranges(keys: wp.array(dtype=wp.int64), count: wp.int32, ranges: wp.arra
 @wp.kernel
 def composite_forward(
     lists: TileLists,
+    first_tile: wp.int32,
     rgb: wp.array(dtype=wp.vec3),
     alpha: wp.array(dtype=wp.float32),
     depth: wp.array(dtype=wp.float32),
     transmittance: wp.array(dtype=wp.float32),
     last: wp.array(dtype=wp.int32),
 ):
-    """Composite one pixel per thread; threads t = tile * 256 + l, l = 16 * row + column in the tile.
+    """Composite one pixel per thread; threads t = (tile - first_tile) * 256 + l, l = 16 * row +
+    column in the tile (``first_tile``: where this launch's run of tiles starts).
 
     Outputs per pixel (row-major, H * W): rgb, alpha = 1 - T_final, depth = sum_i z_i alpha_i T_i [m]
     (not divided by alpha), T_final, and last = 1 + the sorted-list index of the last Gaussian
     composited (the backward pass replays from there).
     """
     t = wp.tid()
-    tile = t // TILE_PIXELS
-    local = t - tile * TILE_PIXELS
+    local = t % TILE_PIXELS
+    tile = first_tile + t // TILE_PIXELS
     ty = tile // lists.tiles_x
     px = (tile - ty * lists.tiles_x) * TILE + local % TILE
     py = ty * TILE + local // TILE

@@ -87,6 +87,27 @@ def test_random_scene_matches_reference(device, n):
     _assert_matches(ours, ref, f"random n={n} {device}")
 
 
+def test_tiles_split_over_cpu_cores_render_the_one_launch_image(monkeypatch):
+    # kernels/threads.py: on the CPU the forward composite runs as runs of tiles on the cores; each
+    # pixel is one thread's, so the images may not depend on the cut (one run, or runs of one tile).
+    from growsplat.kernels import raster as raster_kernels
+    from growsplat.kernels import threads
+
+    camera = look_at_camera()
+    splats = random_splats(300, torch.Generator().manual_seed(3))
+    weights = _loss_weights(camera, seed=3)
+    images = {}
+    for cores, min_tiles in ((1, 8), (3, 1)):
+        monkeypatch.setattr(threads, "cpu_cores", lambda cores=cores: cores)
+        monkeypatch.setattr(raster_kernels, "MIN_CHUNK_TILES", min_tiles)
+        images[cores] = _ours(splats, camera, weights, "cpu")
+    tiles = -(-camera.width // 16) * -(-camera.height // 16)
+    assert len(threads.chunks(tiles, 3 * threads.CHUNKS_PER_CORE, 1)) > 1
+    for k in ("rgb", "alpha", "depth", *(f"grad_{f}" for f in FIELDS)):
+        assert torch.equal(images[1][k], images[3][k]), k
+    _assert_matches(images[3], _reference(splats, camera, weights), "split tiles")
+
+
 @pytest.mark.parametrize("device", DEVICES)
 def test_degenerate_scene_matches_reference_and_culled_get_no_gradient(device):
     camera = look_at_camera()
