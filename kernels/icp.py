@@ -17,8 +17,9 @@ and sum |Tp - q|^2, where w = rho'(r)/r is the robust kernel's IRLS weight. lamb
 point-to-plane ICP. The 6-vector (alpha, beta, gamma, tx, ty, tz) of the update solves
 JTJ x = -JTr on the host (6x6).
 
-Sums are reduced per thread block with tiles (one tile per block, a block never spans two poses)
-and added atomically into the output rows, so the host reads back only H x 29 doubles.
+Sums are reduced per thread block with tiles on CUDA (one tile per block, a block never spans two
+poses; on the CPU a block is one thread and its terms go straight in) and added atomically into the
+output rows, so the host reads back only H x 29 doubles.
 """
 
 from __future__ import annotations
@@ -517,7 +518,7 @@ def growth_normal_equations(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, i
     size = 6 + m * n_sectors
     A = np.zeros((size, size))
     b = np.zeros(size)
-    # The global block sums every row's in row order, as the sectors' points were added.
+    # The global 6 x 6 block and JTr: every row's share (each sector's, then the stem's), in row order.
     A[:6, :6] = symmetric(rows[:, :int(GS_OFFSET)], 6).sum(axis=0)
     b[:6] = rows[:, int(JTRG_OFFSET):int(JTRG_OFFSET) + 6].sum(axis=0)
     sectors = rows[:n_sectors]

@@ -323,13 +323,10 @@ def unresolved(active: "wp.array", in_ball: "wp.array", need: int) -> "wp.array"
 def knn_pass(grid: PointGrid, queries: "wp.array", active: "wp.array", radius: float, k: int, out_index: "wp.array",
              out_dist2: "wp.array", in_ball: "wp.array") -> None:
     """One k-nearest launch over the query rows ``active`` (see :func:`knn_kernel`)."""
-    if k <= MAX_REGISTER_K:
-        kernel, inputs = knn_register_kernel(k), [grid.grid.id, grid.points, queries, active, radius]
-    else:
-        kernel, inputs = knn_kernel, [grid.grid.id, grid.points, queries, active, radius, k]
+    kernel, k_input = (knn_register_kernel(k), []) if k <= MAX_REGISTER_K else (knn_kernel, [k])
 
     def launch(lo: int, hi: int) -> None:
-        wp.launch(kernel, dim=hi - lo, inputs=[*inputs[:3], active[lo:hi], *inputs[4:]],
+        wp.launch(kernel, dim=hi - lo, inputs=[grid.grid.id, grid.points, queries, active[lo:hi], radius, *k_input],
                   outputs=[out_index, out_dist2, in_ball], device=queries.device)
 
     over_chunks(len(active), queries.device.is_cuda, launch, MIN_CHUNK)

@@ -19,8 +19,8 @@ _pool: ThreadPoolExecutor | None = None
 
 
 def cpu_cores() -> int:
-    """The cores this process may run on, at most ``OMP_NUM_THREADS`` where that is set (Dask's
-    worker processes set it to 1, so ``growsplat batch``'s one worker a core keeps one thread each)."""
+    """The cores this process may run on, at most ``OMP_NUM_THREADS`` where that is set
+    (``growsplat batch`` gives each worker its share of the cores that way, batch.worker_specs)."""
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # no affinity on this platform
