@@ -18,7 +18,8 @@ from growsplat.synthetic.dataset import day_labelled_point_cloud
 from growsplat.synthetic.plant import organ_truth
 from growsplat.traits import TraitsConfig, measure_plant
 from growsplat.traits.graph import components, geodesic_distance, neighbour_graph
-from growsplat.traits.measure import circle_radius, level_curve_length, projected_area
+from growsplat.traits.measure import circle_radius, level_curve_length, projected_area, top_height
+from growsplat.traits.segment import point_scale
 
 
 
@@ -126,6 +127,24 @@ def test_level_curve_length_of_an_arc_and_a_fold(n):
     assert abs(width / (0.04 * np.cos(up)) - 1) < (0.10 if n == 30 else 0.04)
 
 
+@pytest.mark.parametrize("shape", ["tip", "dome", "level"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_top_height_of_noisy_surfaces(shape, seed):
+    """The top of a leaf tip rising to 5 cm, of a dome and of a level disc at 5 cm, 1000 points with
+    0.5 mm noise (point scale 1.1-3 mm), within 0.6 mm (measured: 0.5 mm at worst over five draws,
+    a level disc 0.2-0.3 mm high)."""
+    rng = np.random.default_rng(seed)
+    n = 1000
+    if shape == "tip":  # a 6 mm wide strip standing up to z = 0.05
+        pts = np.c_[rng.uniform(0, 0.006, n), np.zeros(n), rng.uniform(0.0, 0.05, n)]
+    else:
+        r = 0.03 * np.sqrt(rng.random(n))
+        a = rng.uniform(0, 2 * np.pi, n)
+        pts = np.c_[r * np.cos(a), r * np.sin(a), 0.05 - (15.0 if shape == "dome" else 0.0) * r**2]
+    pts = pts + rng.normal(0.0, 0.0005, pts.shape)
+    assert abs(top_height(pts, point_scale(pts)) - 0.05) < 0.0006
+
+
 def test_circle_radius_and_projected_area():
     rng = np.random.default_rng(5)
     a = rng.uniform(0.0, np.pi, 300)  # half a circle seen: the centroid is off-centre, the fit is not
@@ -157,7 +176,8 @@ def test_segmentation_and_traits_against_the_generator(seed, day):
     traits = result.traits
     # Measured on seeds 0-19 (BENCHMARKS.md): leaf count exact on 85-88 % of days, never too many.
     assert truth["leaf_count"] - 1 <= traits.leaf_count <= truth["leaf_count"]
-    assert abs(traits.plant_height_m / truth["plant_height_m"] - 1) < 0.03
+    # Measured on these two: +0.10 and -0.26 %; seeds 0-19: 98 % of days within 1 %.
+    assert abs(traits.plant_height_m / truth["plant_height_m"] - 1) < 0.01
     assert best_iou(result.organ, truth_organ, organs.STEM) > 0.7
     # The large leaves, each matched to the predicted leaf holding most of its points: area within
     # 5 % at the median and 12 % each (measured on seeds 0-19: median 2 %), length 10 %, width
@@ -182,6 +202,41 @@ def test_segmentation_and_traits_against_the_generator(seed, day):
     assert len(result.organ) == len(pts)
     outliers = truth_organ == organs.UNASSIGNED
     assert np.mean(result.organ[outliers] == organs.UNASSIGNED) > 0.8
+
+
+@pytest.mark.parametrize("cut", ["base", "edge"])
+def test_a_leaf_cut_in_two_is_joined_again(cut):
+    """The pieces a trained cloud's slices make of one leaf (BENCHMARKS.md: a base that hugs the
+    stem for a slice, a young blade's two edges), cut here from a correct segmentation, are one leaf
+    again and the leaves keep their numbers; the other leaves are left alone."""
+    from growsplat.traits.segment import SegmentConfig, _join_split_leaves
+
+    pts, _, _, truth = day_cloud(24, 8)
+    result = measure_plant(pts, TraitsConfig())
+    seg, samples, config = result.segmentation, result.samples, SegmentConfig()
+    assert result.traits.leaf_count == truth["leaf_count"]
+    sizes = {i: np.count_nonzero(seg.organ == i) for i in seg.leaf_ids}
+    if cut == "base":  # the 15 points of the largest leaf nearest the stem
+        leaf = max(sizes, key=sizes.get)
+        on = np.flatnonzero(seg.organ == leaf)
+        piece = on[np.argsort(seg.geodesic[on])[:15]]
+    else:  # the smallest leaf's left edge: its outer half left of its direction from the stem
+        leaf = min(sizes, key=sizes.get)
+        on = np.flatnonzero(seg.organ == leaf)
+        out = samples[on].mean(axis=0) - seg.cluster_centroid[seg.leaf_attachment[leaf]]
+        side = (samples[on] - samples[on].mean(axis=0)) @ (np.array([-out[1], out[0], 0.0]) / np.hypot(*out[:2]))
+        piece = on[side > 0.5 * side.max()]
+    cut_organ = seg.organ.copy()
+    extra = int(seg.organ.max()) + 1
+    cut_organ[piece] = extra
+    clusters = dict(seg.leaf_clusters) | {extra: []}
+    attachment = dict(seg.leaf_attachment) | {extra: seg.leaf_attachment[leaf]}
+    graph = neighbour_graph(samples, config.k, config.edge_factor, config.max_edge_factor * seg.scale)
+    organ, clusters, attachment = _join_split_leaves(samples, cut_organ, graph, seg.geodesic, seg.cluster_centroid,
+                                                     clusters, attachment, seg.slice_width, config)
+    np.testing.assert_array_equal(organ, seg.organ)
+    assert sorted(clusters) == sorted(attachment) == seg.leaf_ids
+    assert attachment == seg.leaf_attachment
 
 
 def test_traits_are_invariant_to_the_point_order():

@@ -29,9 +29,14 @@ MAX_CHUNKS = 6
 # kappa is clamped to this range: below 1 the midrib polyline is longer than the geodesic (noise),
 # above it the leaf is too short or broken to tell.
 KAPPA_RANGE = (1.0, 1.0)
-# The top of the plant is found on points averaged over this many nearest (noise against a tip's
-# shortening: 8 keeps both under ~2 % on the synthetic seedlings at 1 mm noise).
+# The top of the plant: the highest points once each is averaged over its TOP_NEIGHBOURS nearest
+# are the TOP_CANDIDATES candidates; the top is measured on the surface patch within
+# TOP_PATCH_SCALES point scales of each (top_height). A patch of 3 scales left young plants' tops
+# 1 % high (their top is a rising leaf tip, whose last points the noise spreads), 4 gave 97 % of
+# the sampled days within 1 % (BENCHMARKS.md).
 TOP_NEIGHBOURS = 8
+TOP_CANDIDATES = 5
+TOP_PATCH_SCALES = 4.0
 # The midrib is the polyline through the slices' centres averaged over this many slices (a thin
 # slice's centre wanders across a noisy leaf).
 MIDRIB_SLICES = 5
@@ -241,12 +246,38 @@ def convex_hull_volume(points: np.ndarray) -> float:
     return float(hull.get_volume()) if hull.is_watertight() else 0.0
 
 
-def top_height(points: np.ndarray, device: str = "cpu") -> float:
-    """Height [m] of the plant's top above z = 0: the highest point once each point is replaced by
-    the mean of its TOP_NEIGHBOURS nearest (a single point's noise would raise the top by ~3 sigma)."""
+def top_height(points: np.ndarray, scale: float, device: str = "cpu") -> float:
+    """Height [m] of the plant's top above z = 0, from points (N, 3) [m] of point scale ``scale`` [m].
+
+    The highest point of a noisy cloud stands about three noise sigmas above the surface, and the
+    mean of its neighbours falls short of a tip. Around each candidate (TOP_CANDIDATES highest
+    points after averaging over their TOP_NEIGHBOURS nearest), the points within TOP_PATCH_SCALES x
+    ``scale`` are projected onto their least-squares plane, which takes out the noise across the
+    surface. Their heights z then run evenly up to the patch's top t, as on a leaf tip rising
+    through the patch or on the cap of a bend (a paraboloid's height is uniform over its area), so
+    t = mean(z) + sqrt(3 var_even), where var_even is var(z) less what the noise along the plane
+    adds to it: the noise variance (the variance across the plane, lambda_min) times the share of
+    the plane's directions in z (1 - n_z^2). On a level patch var(z) -> 0 and t is its height. The
+    top is the largest t over the candidates.
+    """
     k = min(TOP_NEIGHBOURS, len(points))
     index, _ = knn(points, k, device=device)
-    return float(points[index].mean(axis=1)[:, 2].max())
+    smoothed = points[index].mean(axis=1)[:, 2]
+    candidates = np.argsort(-smoothed, kind="stable")[:TOP_CANDIDATES]
+    # A patch of 4 scales' radius holds about 8 x 4^2 points of a surface; room for a fold or two.
+    patch, _ = knn(points, min(len(points), 512), queries=points[candidates], radius=TOP_PATCH_SCALES * scale,
+                   device=device)
+    tops = []
+    for row in patch:
+        q = points[row[row >= 0]]
+        if len(q) < 4:
+            continue
+        centred = q - q.mean(axis=0)
+        variance, axes = np.linalg.eigh(centred.T @ centred / len(q))
+        normal = axes[:, 0]
+        z = (q - np.outer(centred @ normal, normal))[:, 2]
+        tops.append(z.mean() + np.sqrt(3.0 * max(z.var() - variance[0] * (1.0 - normal[2] ** 2), 0.0)))
+    return float(max(tops)) if tops else float(smoothed.max())
 
 
 def plant_traits(points: np.ndarray, seg: Segmentation, device: str = "cpu", edge_m: float = 0.0) -> PlantTraits:
@@ -254,15 +285,15 @@ def plant_traits(points: np.ndarray, seg: Segmentation, device: str = "cpu", edg
 
     ``edge_m`` [m]: how far the surface runs on past the outermost points at every edge; 0 for
     samples of the surface. A splat cloud's centres stop short of each silhouette edge by about a
-    pixel's footprint (traits.EDGE_PX); leaf widths, areas and lengths and the stem's diameter get
-    it back. The height does not: on the demo-like trainings it came out 1.1 % low without and 1.2 %
-    high with it (BENCHMARKS.md), so the top's shortfall is not a whole edge's.
+    pixel's footprint (traits.EDGE_PX); leaf widths, areas and lengths, the stem's diameter and the
+    plant's height get it back (on 24 trained days at 640 x 512 px the height came out 1.3 % low
+    without and 0.9 % high with it, BENCHMARKS.md).
     """
     plant = points[seg.organ >= organs.STEM]
     leaves = [leaf_traits(points, seg, leaf, edge_m) for leaf in seg.leaf_ids]
     heights = sorted(leaf.insertion_height_m for leaf in leaves)
     return PlantTraits(
-        plant_height_m=top_height(plant, device) if len(plant) else 0.0,
+        plant_height_m=top_height(plant, seg.scale, device) + edge_m if len(plant) else 0.0,
         leaf_count=len(leaves),
         total_leaf_area_m2=float(sum(leaf.area_m2 for leaf in leaves)),
         convex_hull_volume_m3=convex_hull_volume(plant),

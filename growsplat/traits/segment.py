@@ -17,6 +17,9 @@ the skeleton a botanist would draw:
    ``min_leaf_fraction`` of the points is a leaf; a branch inside a leaf as deep as
    ``split_fraction`` of that leaf's depth is a second leaf that shared its base; smaller branches
    belong to the organ they grow from (bumps, holes, torn edges).
+6. Two leaves that leave the stem at one place in one direction and lie against each other are
+   one leaf the slices cut in two (a base that hugs the stem for a slice, a young blade's two
+   edges): they are joined.
 
 Leaves are numbered 1..n by insertion height; points no organ claims are -1 (organs.UNASSIGNED).
 """
@@ -53,6 +56,16 @@ class SegmentConfig:
     # axis for ``whorl_slices`` is a leaf rolled along it.
     off_axis_factor: float = 2.0
     whorl_slices: int = 4
+    # Step 6: leaves whose directions from the stem differ by at most ``merge_azimuth_deg``, whose
+    # insertions lie within ``merge_insertion_slices`` slices, and where ``merge_contact`` of the
+    # smaller one's points have a graph neighbour in the other, are one leaf. The pieces seen on
+    # trained clouds differ by under 3 deg and 2 slices and touch along 80-100 % of the smaller; a
+    # strip along one edge of a short broad leaf points 23 deg off the rest. Distinct leaves of one
+    # direction are 7 or more slices apart and do not touch, and leaves inserted close together
+    # stand a phyllotaxis angle apart (137.5 deg in the generator, 180 in maize; BENCHMARKS.md).
+    merge_azimuth_deg: float = 30.0
+    merge_insertion_slices: float = 3.0
+    merge_contact: float = 0.5
     stem_surface_factor: float = 1.0
     surface_margin_factor: float = 1.0
     # A leaf base claims stem points this many graph edges from the leaf.
@@ -290,8 +303,67 @@ def segment_organs(points: np.ndarray, config: SegmentConfig = SegmentConfig(), 
     if emerging >= organs.FIRST_LEAF and emerging not in leaf_attachment:
         leaf_clusters[emerging] = []
         leaf_attachment[emerging] = stem[-1]
+    organ, leaf_clusters, leaf_attachment = _join_split_leaves(
+        points, organ, graph, g, centroid, leaf_clusters, leaf_attachment, width, config)
     return _result(points, cluster, cluster_organ, g, slice_index, cslice, parent, centroid, stem, leaf_clusters,
                    leaf_attachment, scale, width, sources, organ, StemAxis.fit(centroid[stem]))
+
+
+def _join_split_leaves(points: np.ndarray, organ: np.ndarray, graph: NeighbourGraph, g: np.ndarray,
+                       centroid: np.ndarray, leaf_clusters: dict[int, list[int]], leaf_attachment: dict[int, int],
+                       width: float, config: SegmentConfig) -> tuple[np.ndarray, dict, dict]:  # fmt: skip
+    """Step 6 of the module doc: (organ (N,), leaf clusters, leaf attachments) with the pieces of
+    one leaf joined and the leaves renumbered 1..n in their former order.
+
+    A leaf's direction is the azimuth of its points' centroid seen from its attachment cluster's
+    centroid; its insertion the height of its point nearest the base (smallest geodesic ``g``).
+    The joined leaf keeps the lower piece's number order and attachment.
+    """
+    ids = [i for i in sorted(leaf_attachment) if np.any(organ == i)]
+    if len(ids) < 2:
+        return organ, leaf_clusters, leaf_attachment
+    azimuth, insertion, count = {}, {}, {}
+    for i in ids:
+        mask = organ == i
+        v = points[mask].mean(axis=0) - centroid[leaf_attachment[i]]
+        azimuth[i] = np.degrees(np.arctan2(v[1], v[0]))
+        insertion[i] = points[np.flatnonzero(mask)[np.argmin(g[mask])], 2]
+        count[i] = int(mask.sum())
+    src, dst = graph.edges()
+    cross = (organ[src] != organ[dst]) & (organ[src] >= organs.FIRST_LEAF) & (organ[dst] >= organs.FIRST_LEAF)
+    if not cross.any():
+        return organ, leaf_clusters, leaf_attachment
+    # One row per (leaf, other leaf, point of the leaf with a neighbour in the other).
+    touches = np.unique(np.stack([organ[src[cross]], organ[dst[cross]], src[cross]], 1), axis=0)
+    touching, counts = np.unique(touches[:, :2], axis=0, return_counts=True)
+    into = {i: i for i in ids}
+
+    def root(i: int) -> int:
+        while into[i] != i:
+            i = into[i]
+        return i
+
+    for (a, b), n in zip(touching.tolist(), counts):
+        # ``n``: points of a with a neighbour in b; the test is on the smaller of the two.
+        if count[a] > count[b]:
+            continue
+        turn = abs((azimuth[a] - azimuth[b] + 180.0) % 360.0 - 180.0)
+        if (turn <= config.merge_azimuth_deg and abs(insertion[a] - insertion[b]) <= config.merge_insertion_slices * width
+                and n >= config.merge_contact * count[a]):
+            ra, rb = root(a), root(b)
+            if ra != rb:
+                into[max(ra, rb)] = min(ra, rb)
+    if all(root(i) == i for i in ids):
+        return organ, leaf_clusters, leaf_attachment
+    number = {r: k for k, r in enumerate(sorted({root(i) for i in ids}), start=organs.FIRST_LEAF)}
+    lookup = np.arange(int(organ.max()) + 1)
+    for i in ids:
+        lookup[i] = number[root(i)]
+    organ = np.where(organ >= organs.FIRST_LEAF, lookup[np.maximum(organ, 0)], organ).astype(organ.dtype)
+    clusters: dict[int, list[int]] = {}
+    for i in ids:
+        clusters.setdefault(number[root(i)], []).extend(leaf_clusters.get(i, []))
+    return organ, clusters, {number[r]: leaf_attachment[r] for r in number}
 
 
 def _leaves_off_stem(points: np.ndarray, organ: np.ndarray, graph: NeighbourGraph, axis: "StemAxis", top_z: float,
