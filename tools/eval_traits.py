@@ -17,7 +17,9 @@ Per day: leaf count (found / true), organ mIoU (each true organ matched to a dis
 by the largest IoU, greedily), per-leaf errors of area, length and max width [%], of inclination and
 azimuth [deg] and insertion height [mm] for matched leaves, plant height [%], total leaf area [%].
 Summary: the issue's targets (leaf count exact on >= 95 % of days, median per-leaf area error <= 5 %,
-height <= 1 %, mIoU >= 0.9). ``--out`` writes every figure as JSON.
+height <= 1 %, mIoU >= 0.9, leaf ids consistent over the sequence for >= 95 % of leaf-days: each
+plant's days tracked in P as ``run`` tracks them in W, without the growth field; see
+leaf_id_consistency). ``--out`` writes every figure as JSON.
 
     .venv/bin/python tools/eval_traits.py --seeds 0 1 2 3 4 --days 0 3 6 10 15
     .venv/bin/python tools/eval_traits.py --source trained --runs /tmp/w/evt/seed101_320x256_4d_s1500_c20000 \
@@ -65,16 +67,18 @@ def match_organs(pred: np.ndarray, truth: np.ndarray) -> dict[int, tuple[int, fl
 
 
 def day_figures(points: np.ndarray, truth_organ: np.ndarray, truth: dict, device: str,
-                config: TraitsConfig = TraitsConfig()) -> dict:
-    """Every figure of one day (module doc) from its cloud in P [m], its per-point truth and traits
-    (a day where no stem is found counts as all wrong)."""
+                config: TraitsConfig = TraitsConfig()) -> tuple[dict, np.ndarray | None]:
+    """(every figure of one day (module doc), the measured organ of each point or None) from its
+    cloud in P [m], its per-point truth and traits (a day where no stem is found counts as all
+    wrong)."""
     t0 = time.perf_counter()
     try:
         result = measure_plant(points, config, device)
     except NotAPlantError as error:
         return {"leaf_count": 0, "true_leaf_count": truth["leaf_count"], "miou": 0.0, "stem_iou": 0.0,
                 "height_pct": float("nan"), "total_area_pct": -100.0, "stem_length_pct": -100.0,
-                "stem_diameter_pct": -100.0, "leaves": [], "seconds": time.perf_counter() - t0, "error": str(error)}
+                "stem_diameter_pct": -100.0, "leaves": [], "seconds": time.perf_counter() - t0,
+                "error": str(error)}, None
     seconds = time.perf_counter() - t0
     traits = result.traits
     matched = match_organs(result.organ, truth_organ)
@@ -104,7 +108,40 @@ def day_figures(points: np.ndarray, truth_organ: np.ndarray, truth: dict, device
         "stem_length_pct": 100 * (traits.stem.length_m / truth["stem"]["length_m"] - 1),
         "stem_diameter_pct": 100 * (traits.stem.base_diameter_m / truth["stem"]["base_diameter_m"] - 1),
         "leaves": rows, "seconds": seconds,
-    }
+    }, result.organ
+
+
+def leaf_id_consistency(days: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]], device: str) -> dict:
+    """Leaf ids over one plant's days (in order, one frame), as `run` gives them (traits.track):
+    each day's leaves take the ids of the leaves they continue on the last day with leaves.
+
+    ``days``: (points (N, 3) [m], true organ (N,), measured organ (N,) or None). Each true leaf found
+    on a day (matched as match_organs does) is a leaf-day with the tracked id of its match; the
+    leaf's id is its most frequent tracked id, and a leaf-day is consistent when it carries its
+    leaf's id and no other true leaf has that id. Returns {"leaf_days", "consistent", "ids": {true
+    leaf: [tracked id a day, -1 where not found]}}.
+    """
+    from growsplat.traits.track import relabel, track_leaves, tracking_radius
+
+    ids: dict[int, list[int]] = {}
+    before, before_organ, next_id = np.zeros((0, 3)), np.zeros(0, dtype=np.int32), organs.FIRST_LEAF
+    for day, (points, truth, organ) in enumerate(days):
+        if organ is None:
+            continue
+        mapping = track_leaves(before, before_organ, points, organ, tracking_radius(points), next_id, device=device)
+        tracked = relabel(organ, mapping)
+        next_id = max([next_id, *(i + 1 for i in mapping.values())])
+        before, before_organ = points, tracked
+        for leaf, (got, _) in match_organs(tracked, truth).items():
+            if leaf >= organs.FIRST_LEAF:
+                ids.setdefault(leaf, [-1] * len(days))[day] = got if got >= organs.FIRST_LEAF else -1
+    mode = {leaf: np.bincount([i for i in seq if i >= 0]).argmax() for leaf, seq in ids.items()
+            if any(i >= 0 for i in seq)}
+    owners = np.bincount(list(mode.values())) if mode else np.zeros(0, dtype=int)
+    leaf_days = sum(i >= 0 for seq in ids.values() for i in seq)
+    consistent = sum(i == mode[leaf] and owners[i] == 1 for leaf, seq in ids.items() for i in seq if i >= 0)
+    return {"leaf_days": int(leaf_days), "consistent": int(consistent),
+            "ids": {str(leaf): [int(i) for i in seq] for leaf, seq in ids.items()}}
 
 
 def sampled_days(args):
@@ -208,10 +245,12 @@ def main() -> int:
         corn(args)
         return 0
     days = sampled_days(args) if args.source == "sampled" else trained_days(args)
-    figures = {}
+    figures, sequences = {}, {}
     for name, points, organ, truth, config in days:
-        f = day_figures(points, organ, truth, args.device, config)
+        f, measured = day_figures(points, organ, truth, args.device, config)
         figures[name] = f
+        # Every source's names are "<plant> <day>": one sequence a plant, its days in order.
+        sequences.setdefault(name.rsplit(" ", 1 + (args.source == "sampled"))[0], []).append((points, organ, measured))
         area = [r["area_pct"] for r in f["leaves"]]
         print(f"{name:>28}: leaves {f['leaf_count']}/{f['true_leaf_count']}  mIoU {f['miou']:.3f} "
               f"(stem {f['stem_iou']:.2f})  leaf area |err| median {np.median(np.abs(area)) if area else np.nan:5.1f} %  "
@@ -220,6 +259,7 @@ def main() -> int:
               flush=True)
     days = list(figures.values())
     leaves = [r for f in days for r in f["leaves"]]
+    tracks = {plant: leaf_id_consistency(seq, args.device) for plant, seq in sequences.items()}
     summary = {
         "days": len(days),
         "leaf_count_exact_pct": 100 * np.mean([f["leaf_count"] == f["true_leaf_count"] for f in days]),
@@ -234,10 +274,12 @@ def main() -> int:
         "mean_miou": float(np.mean([f["miou"] for f in days])),
         "median_stem_length_err_pct": float(np.median([abs(f["stem_length_pct"]) for f in days])),
         "median_stem_diameter_err_pct": float(np.median([abs(f["stem_diameter_pct"]) for f in days])),
+        "leaf_ids_consistent_pct": 100 * sum(t["consistent"] for t in tracks.values())
+        / max(sum(t["leaf_days"] for t in tracks.values()), 1),
     }
     print(json.dumps(summary, indent=2))
     if args.out:
-        args.out.write_text(json.dumps({"summary": summary, "days": figures}, indent=2))
+        args.out.write_text(json.dumps({"summary": summary, "days": figures, "leaf_ids": tracks}, indent=2))
     return 0
 
 
