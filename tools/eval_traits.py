@@ -155,7 +155,7 @@ def sampled_days(args):
         for day in args.days:
             mesh = plant_mesh(params, day)
             points, _, organ = day_labelled_point_cloud(mesh, config, np.random.default_rng(1000 * seed + day))
-            yield f"seed {seed} day {day}", points, organ, organ_truth(params, day), TraitsConfig()
+            yield f"seed {seed}", f"seed {seed} day {day}", points, organ, organ_truth(params, day), TraitsConfig()
 
 
 def trained_days(args):
@@ -183,7 +183,8 @@ def trained_days(args):
             organ = np.where(dist[:, 0] < 0.005, mesh.face_organ()[faces][index[:, 0]], organs.UNASSIGNED)
             footprint = pixel_footprint_m(make_rig(*meta["image_size"]), day.T_rig_plant[:3, 3])
             config = for_splats(TraitsConfig(), footprint) if args.splat_aware else TraitsConfig()
-            yield f"{Path(run).name} {day.date}", cloud.points, organ, organ_truth(params, day.day_index), config
+            yield (Path(run).name, f"{Path(run).name} {day.date}", cloud.points, organ,
+                   organ_truth(params, day.day_index), config)
 
 
 def corn(args) -> None:
@@ -246,11 +247,10 @@ def main() -> int:
         return 0
     days = sampled_days(args) if args.source == "sampled" else trained_days(args)
     figures, sequences = {}, {}
-    for name, points, organ, truth, config in days:
+    for plant, name, points, organ, truth, config in days:
         f, measured = day_figures(points, organ, truth, args.device, config)
         figures[name] = f
-        # Every source's names are "<plant> <day>": one sequence a plant, its days in order.
-        sequences.setdefault(name.rsplit(" ", 1 + (args.source == "sampled"))[0], []).append((points, organ, measured))
+        sequences.setdefault(plant, []).append((points, organ, measured))
         area = [r["area_pct"] for r in f["leaves"]]
         print(f"{name:>28}: leaves {f['leaf_count']}/{f['true_leaf_count']}  mIoU {f['miou']:.3f} "
               f"(stem {f['stem_iou']:.2f})  leaf area |err| median {np.median(np.abs(area)) if area else np.nan:5.1f} %  "

@@ -348,8 +348,8 @@ def _join_split_leaves(points: np.ndarray, organ: np.ndarray, graph: NeighbourGr
         if count[a] > count[b]:
             continue
         turn = abs((azimuth[a] - azimuth[b] + 180.0) % 360.0 - 180.0)
-        if (turn <= config.merge_azimuth_deg and abs(insertion[a] - insertion[b]) <= config.merge_insertion_slices * width
-                and n >= config.merge_contact * count[a]):
+        near = abs(insertion[a] - insertion[b]) <= config.merge_insertion_slices * width
+        if turn <= config.merge_azimuth_deg and near and n >= config.merge_contact * count[a]:
             ra, rb = root(a), root(b)
             if ra != rb:
                 into[max(ra, rb)] = min(ra, rb)
