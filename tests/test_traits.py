@@ -174,7 +174,7 @@ def test_segmentation_and_traits_against_the_generator(seed, day):
     pts, _, truth_organ, truth = day_cloud(seed, day)
     result = measure_plant(pts, TraitsConfig())
     traits = result.traits
-    # Measured on seeds 0-19 (BENCHMARKS.md): leaf count exact on 85-88 % of days, never too many.
+    # Measured on seeds 0-19 (BENCHMARKS.md): leaf count exact on 94 % of days, never too many.
     assert truth["leaf_count"] - 1 <= traits.leaf_count <= truth["leaf_count"]
     # Measured on these two: +0.10 and -0.26 %; seeds 0-19: 98 % of days within 1 %.
     assert abs(traits.plant_height_m / truth["plant_height_m"] - 1) < 0.01
@@ -202,6 +202,32 @@ def test_segmentation_and_traits_against_the_generator(seed, day):
     assert len(result.organ) == len(pts)
     outliers = truth_organ == organs.UNASSIGNED
     assert np.mean(result.organ[outliers] == organs.UNASSIGNED) > 0.8
+
+
+@pytest.mark.parametrize("seed,day", [(34, 7), (25, 11)])
+def test_the_youngest_leaf_at_the_stem_top_is_found(seed, day):
+    """A youngest leaf of 8-16 mm shares the stem's top slices; the emerging-leaf test finds it
+    from the points it lifts out of the stem's surface noise (both days were one leaf short
+    before, BENCHMARKS.md), and the leaf found is that leaf."""
+    pts, _, truth_organ, truth = day_cloud(seed, day)
+    result = measure_plant(pts, TraitsConfig())
+    assert result.traits.leaf_count == truth["leaf_count"]
+    youngest = truth["leaves"][-1]
+    assert youngest["length_m"] < 0.02
+    on_leaf = truth_organ == youngest["id"]
+    ids, counts = np.unique(result.organ[on_leaf], return_counts=True)
+    leaf_ids = ids >= organs.FIRST_LEAF
+    found = result.organ == ids[leaf_ids][np.argmax(counts[leaf_ids])]
+    assert np.count_nonzero(found & on_leaf) >= 0.8 * np.count_nonzero(found)
+
+
+@pytest.mark.parametrize("seed", [14, 15])
+def test_a_noisy_stem_top_is_no_leaf(seed):
+    """On a young plant the 1 mm noise is as large as the point spacing: the stem's top lifts
+    pieces of points two point scales off its surface (BENCHMARKS.md: an emerging-leaf test of two
+    scales counted one leaf too many on these days), but not three sigmas of its noise."""
+    pts, _, _, truth = day_cloud(seed, 0)
+    assert measure_plant(pts, TraitsConfig()).traits.leaf_count == truth["leaf_count"]
 
 
 @pytest.mark.parametrize("cut", ["base", "edge"])
@@ -232,7 +258,7 @@ def test_a_leaf_cut_in_two_is_joined_again(cut):
     clusters = dict(seg.leaf_clusters) | {extra: []}
     attachment = dict(seg.leaf_attachment) | {extra: seg.leaf_attachment[leaf]}
     graph = neighbour_graph(samples, config.k, config.edge_factor, config.max_edge_factor * seg.scale)
-    organ, clusters, attachment = _join_split_leaves(samples, cut_organ, graph, seg.geodesic, seg.cluster_centroid,
+    organ, clusters, attachment = _join_split_leaves(samples, cut_organ, graph, seg.geodesic, seg.axis,
                                                      clusters, attachment, seg.slice_width, config)
     np.testing.assert_array_equal(organ, seg.organ)
     assert sorted(clusters) == sorted(attachment) == seg.leaf_ids

@@ -16,7 +16,9 @@ the skeleton a botanist would draw:
 5. Every other child subtree of a stem cluster at least ``min_leaf_slices`` deep and holding
    ``min_leaf_fraction`` of the points is a leaf; a branch inside a leaf as deep as
    ``split_fraction`` of that leaf's depth is a second leaf that shared its base; smaller branches
-   belong to the organ they grow from (bumps, holes, torn edges).
+   belong to the organ they grow from (bumps, holes, torn edges). Stem points off the stem's
+   surface are the bases of the leaves beside them or, at the stem's top, a leaf too young to
+   have left the stem's slices (``_leaves_off_stem``).
 6. Two leaves that leave the stem at one place in one direction and lie against each other are
    one leaf the slices cut in two (a base that hugs the stem for a slice, a young blade's two
    edges): they are joined.
@@ -70,10 +72,20 @@ class SegmentConfig:
     surface_margin_factor: float = 1.0
     # A leaf base claims stem points this many graph edges from the leaf.
     leaf_base_reach: float = 2.0
-    # A leaf just emerging from the stem's top slices (segmentation step 5's bump).
+    # A leaf just emerging from the stem's top slices (segmentation step 5's bump): it must reach
+    # beyond the stem's surface by ``emerging_reach_factor`` point scales and by
+    # ``emerging_noise_factor`` sigmas of the surface's radial noise (the largest of the ~100
+    # residuals of a top slab stays under 3 sigmas, so noise alone rarely does). On 300 generator
+    # days the youngest leaf's off-surface piece holds 3-16 points reaching 3.2-6.2 sigmas, noise
+    # on young plants' stem tops 2.5-2.7 (BENCHMARKS.md).
     emerging_slices: int = 3
-    min_emerging_points: int = 8
-    emerging_reach_factor: float = 3.0
+    min_emerging_points: int = 4
+    emerging_reach_factor: float = 1.5
+    emerging_noise_factor: float = 3.0
+    # Such a piece against a leaf within this azimuth of it is that leaf's base (a base clasps the
+    # stem): the pieces of a leaf seen lay 2-42 deg from it (generator seeds 7, 15, 18 and
+    # corn_plant01 2023-02-15), young leaves against an older one 52-132 deg.
+    emerging_side_deg: float = 45.0
     # The stem base is looked for within this fraction of the plant's size from the z axis.
     base_radius: float = 0.05
 
@@ -304,19 +316,19 @@ def segment_organs(points: np.ndarray, config: SegmentConfig = SegmentConfig(), 
         leaf_clusters[emerging] = []
         leaf_attachment[emerging] = stem[-1]
     organ, leaf_clusters, leaf_attachment = _join_split_leaves(
-        points, organ, graph, g, centroid, leaf_clusters, leaf_attachment, width, config)
+        points, organ, graph, g, axis, leaf_clusters, leaf_attachment, width, config)
     return _result(points, cluster, cluster_organ, g, slice_index, cslice, parent, centroid, stem, leaf_clusters,
                    leaf_attachment, scale, width, sources, organ, StemAxis.fit(centroid[stem]))
 
 
 def _join_split_leaves(points: np.ndarray, organ: np.ndarray, graph: NeighbourGraph, g: np.ndarray,
-                       centroid: np.ndarray, leaf_clusters: dict[int, list[int]], leaf_attachment: dict[int, int],
+                       axis: "StemAxis", leaf_clusters: dict[int, list[int]], leaf_attachment: dict[int, int],
                        width: float, config: SegmentConfig) -> tuple[np.ndarray, dict, dict]:  # fmt: skip
     """Step 6 of the module doc: (organ (N,), leaf clusters, leaf attachments) with the pieces of
     one leaf joined and the leaves renumbered 1..n in their former order.
 
-    A leaf's direction is the azimuth of its points' centroid seen from its attachment cluster's
-    centroid; its insertion the height of its point nearest the base (smallest geodesic ``g``).
+    A leaf's insertion is its point nearest the base (smallest geodesic ``g``), its direction
+    ``_azimuth_deg`` at the insertion's height.
     The joined leaf keeps the lower piece's number order and attachment.
     """
     ids = [i for i in sorted(leaf_attachment) if np.any(organ == i)]
@@ -325,9 +337,8 @@ def _join_split_leaves(points: np.ndarray, organ: np.ndarray, graph: NeighbourGr
     azimuth, insertion, count = {}, {}, {}
     for i in ids:
         mask = organ == i
-        v = points[mask].mean(axis=0) - centroid[leaf_attachment[i]]
-        azimuth[i] = np.degrees(np.arctan2(v[1], v[0]))
         insertion[i] = points[np.flatnonzero(mask)[np.argmin(g[mask])], 2]
+        azimuth[i] = _azimuth_deg(points[mask], axis, insertion[i])
         count[i] = int(mask.sum())
     src, dst = graph.edges()
     cross = (organ[src] != organ[dst]) & (organ[src] >= organs.FIRST_LEAF) & (organ[dst] >= organs.FIRST_LEAF)
@@ -347,7 +358,7 @@ def _join_split_leaves(points: np.ndarray, organ: np.ndarray, graph: NeighbourGr
         # ``n``: points of a with a neighbour in b; the test is on the smaller of the two.
         if count[a] > count[b]:
             continue
-        turn = abs((azimuth[a] - azimuth[b] + 180.0) % 360.0 - 180.0)
+        turn = _turn_deg(azimuth[a], azimuth[b])
         near = abs(insertion[a] - insertion[b]) <= config.merge_insertion_slices * width
         if turn <= config.merge_azimuth_deg and near and n >= config.merge_contact * count[a]:
             ra, rb = root(a), root(b)
@@ -373,11 +384,13 @@ def _leaves_off_stem(points: np.ndarray, organ: np.ndarray, graph: NeighbourGrap
     A slice where a leaf joins the stem is one cluster, so the leaf's base is labelled stem; such
     points take the organ of the nearest leaf point within ``leaf_base_reach`` edges. Off-surface
     points no leaf claims, near the stem's top (within ``emerging_slices`` slices of ``top_z``)
-    and connected into a piece of at least ``min_emerging_points`` that reaches
-    ``emerging_reach_factor`` point scales beyond the stem's surface, are a leaf too young to have
-    left the stem's slices: a new leaf, numbered after the others. Off the surface: farther from
-    the axis than ``stem_surface_factor`` x the stem's radius at that height (the median axis
-    distance of the stem points in a window of heights) plus two point scales.
+    and connected into a piece of at least ``min_emerging_points`` that reaches beyond the stem's
+    surface by ``emerging_reach_factor`` point scales and by ``emerging_noise_factor`` sigmas of
+    the surface's radial noise (1.4826 x the median absolute deviation of the stem points' axis
+    distances from the local radius), are a leaf too young to have left the stem's slices: a new
+    leaf, numbered after the others. Off the surface: farther from the axis than
+    ``stem_surface_factor`` x the stem's radius at that height (the median axis distance of the
+    stem points in a window of heights) plus ``surface_margin_factor`` point scales.
     """
     stem = np.flatnonzero(organ == organs.STEM)
     if len(stem) < 10:
@@ -408,9 +421,33 @@ def _leaves_off_stem(points: np.ndarray, organ: np.ndarray, graph: NeighbourGrap
     biggest = loose[piece == ids[np.argmax(counts)]]
     # A leaf reaches out from the stem; a patch of noise on its surface does not.
     reach = axis.offset(points[biggest]).max() - np.median(local[points[stem, 2] >= top_z - config.emerging_slices * width])
-    if len(biggest) >= config.min_emerging_points and reach >= config.emerging_reach_factor * scale:
-        organ[biggest] = max(int(organ.max()), organs.STEM) + 1
+    noise = 1.4826 * float(np.median(np.abs(r - local)))
+    needed = max(config.emerging_reach_factor * scale, config.emerging_noise_factor * noise)
+    if len(biggest) < config.min_emerging_points or reach < needed:
+        return organ
+    # A piece against a leaf on that leaf's side of the stem is the leaf's base, not a new leaf.
+    src, dst = graph.edges()
+    touched = organ[dst[np.isin(src, biggest)]]
+    touched, contacts = np.unique(touched[touched >= organs.FIRST_LEAF], return_counts=True)
+    direction = _azimuth_deg(points[biggest], axis, float(points[biggest, 2].min()))
+    same_side = [(n, i) for i, n in zip(touched.tolist(), contacts)
+                 if _turn_deg(direction, _azimuth_deg(points[organ == i], axis, float(points[organ == i, 2].min())))
+                 <= config.emerging_side_deg]
+    organ[biggest] = max(same_side)[1] if same_side else max(int(organ.max()), organs.STEM) + 1
     return organ
+
+
+def _azimuth_deg(points: np.ndarray, axis: "StemAxis", insertion_z: float) -> float:
+    """Direction [deg] of an organ's points (M, 3) from the stem: the azimuth of their centroid seen
+    from the axis at the organ's insertion height [m] (not from its attachment cluster, whose
+    centroid a leaf base on the other side pulls off the axis)."""
+    v = points.mean(axis=0) - axis.at(np.array([insertion_z]))[0]
+    return float(np.degrees(np.arctan2(v[1], v[0])))
+
+
+def _turn_deg(a: float, b: float) -> float:
+    """The angle [deg, 0-180] between two azimuths [deg]."""
+    return abs((a - b + 180.0) % 360.0 - 180.0)
 
 
 @dataclass(frozen=True)
