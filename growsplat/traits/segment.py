@@ -70,8 +70,10 @@ class SegmentConfig:
     merge_contact: float = 0.5
     stem_surface_factor: float = 1.0
     surface_margin_factor: float = 1.0
-    # A leaf base claims stem points this many graph edges from the leaf.
+    # A leaf base claims off-surface stem points this many graph edges from the leaf and within
+    # ``claim_side_deg`` of its direction around the stem (beyond it lies a young leaf beside it).
     leaf_base_reach: float = 2.0
+    claim_side_deg: float = 90.0
     # A leaf just emerging from the stem's top slices (segmentation step 5's bump): it must reach
     # beyond the stem's surface by ``emerging_reach_factor`` point scales and by
     # ``emerging_noise_factor`` sigmas of the surface's radial noise (the largest of the ~100
@@ -382,7 +384,8 @@ def _leaves_off_stem(points: np.ndarray, organ: np.ndarray, graph: NeighbourGrap
     """Stem points standing off the stem's surface: the bases of leaves, or a leaf just emerging.
 
     A slice where a leaf joins the stem is one cluster, so the leaf's base is labelled stem; such
-    points take the organ of the nearest leaf point within ``leaf_base_reach`` edges. Off-surface
+    points take the organ of the nearest leaf point within ``leaf_base_reach`` edges when they lie
+    within ``claim_side_deg`` of that leaf's direction (``_azimuth_deg``). Off-surface
     points no leaf claims, near the stem's top (within ``emerging_slices`` slices of ``top_z``)
     and connected into a piece of at least ``min_emerging_points`` that reaches beyond the stem's
     surface by ``emerging_reach_factor`` point scales and by ``emerging_noise_factor`` sigmas of
@@ -409,8 +412,14 @@ def _leaves_off_stem(points: np.ndarray, organ: np.ndarray, graph: NeighbourGrap
     claimed = np.zeros(len(candidates), dtype=bool)
     if len(leaf):
         index, dist = knn(points[leaf], 1, queries=points[candidates], device=device)
+        nearest = organ[leaf[index[:, 0]]]
+        direction = {i: _leaf_azimuth_deg(points, organ, i, axis) for i in np.unique(nearest)}
+        away = points[candidates, :2] - axis.at(points[candidates, 2])[:, :2]
+        turn = np.array([_turn_deg(float(np.degrees(np.arctan2(v[1], v[0]))), direction[i])
+                         for v, i in zip(away, nearest)])
         claimed = dist[:, 0] <= config.edge_factor * scale * config.leaf_base_reach
-        organ[candidates[claimed]] = organ[leaf[index[claimed, 0]]]
+        claimed &= turn <= config.claim_side_deg
+        organ[candidates[claimed]] = nearest[claimed]
     loose = candidates[~claimed & (points[candidates, 2] >= top_z - config.emerging_slices * width)]
     if len(loose) < config.min_emerging_points:
         return organ
@@ -431,8 +440,7 @@ def _leaves_off_stem(points: np.ndarray, organ: np.ndarray, graph: NeighbourGrap
     touched, contacts = np.unique(touched[touched >= organs.FIRST_LEAF], return_counts=True)
     direction = _azimuth_deg(points[biggest], axis, float(points[biggest, 2].min()))
     same_side = [(n, i) for i, n in zip(touched.tolist(), contacts)
-                 if _turn_deg(direction, _azimuth_deg(points[organ == i], axis, float(points[organ == i, 2].min())))
-                 <= config.emerging_side_deg]
+                 if _turn_deg(direction, _leaf_azimuth_deg(points, organ, i, axis)) <= config.emerging_side_deg]
     organ[biggest] = max(same_side)[1] if same_side else max(int(organ.max()), organs.STEM) + 1
     return organ
 
@@ -443,6 +451,12 @@ def _azimuth_deg(points: np.ndarray, axis: "StemAxis", insertion_z: float) -> fl
     centroid a leaf base on the other side pulls off the axis)."""
     v = points.mean(axis=0) - axis.at(np.array([insertion_z]))[0]
     return float(np.degrees(np.arctan2(v[1], v[0])))
+
+
+def _leaf_azimuth_deg(points: np.ndarray, organ: np.ndarray, leaf: int, axis: "StemAxis") -> float:
+    """``_azimuth_deg`` of organ ``leaf``, its insertion taken at its lowest point."""
+    mask = organ == leaf
+    return _azimuth_deg(points[mask], axis, float(points[mask, 2].min()))
 
 
 def _turn_deg(a: float, b: float) -> float:
