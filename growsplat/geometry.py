@@ -100,6 +100,11 @@ def quat_multiply(a, b):
     )
 
 
+def angle_between_deg(a, b):
+    """The unsigned angle [deg, 0-180] between directions a and b [deg] (scalars or arrays)."""
+    return np.abs((np.asarray(a) - b + 180.0) % 360.0 - 180.0)
+
+
 def rot_x(angle_rad: float) -> np.ndarray:
     """Rotation by angle_rad [rad] about +x (right-handed)."""
     c, s = np.cos(angle_rad), np.sin(angle_rad)

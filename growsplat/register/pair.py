@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from growsplat.cloud import Cloud
-from growsplat.geometry import invert_transform, make_transform, rot_z
+from growsplat.geometry import angle_between_deg, invert_transform, make_transform, rot_z
 from growsplat.register.coarse import (
     CoarseConfig,
     coarse_register,
@@ -225,7 +225,7 @@ def leaf_base_fit(ring: Cloud, target: PreparedTarget, T: np.ndarray, size: floa
     turns = np.arange(0.0, 360.0, config.base_step_deg)
     poses = np.stack([make_transform(rot_z(np.radians(a)), np.zeros(3)) @ T for a in turns])
     scores = coverage(ring, target, poses, config.base_distance * size)
-    away = np.abs((turns + 180.0) % 360.0 - 180.0) >= config.base_rival_deg
+    away = angle_between_deg(turns, 0.0) >= config.base_rival_deg
     best = int(np.argmax(np.where(away, scores, -1.0)))
     return LeafBaseFit(float(scores[0]), float(scores[best]), float(turns[best]), len(ring))
 

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from growsplat import organs
+from growsplat.geometry import angle_between_deg
 from growsplat.register.knn import knn
 from growsplat.traits.graph import NeighbourGraph, components, geodesic_distance, neighbour_graph
 
@@ -360,7 +361,7 @@ def _join_split_leaves(points: np.ndarray, organ: np.ndarray, graph: NeighbourGr
         # ``n``: points of a with a neighbour in b; the test is on the smaller of the two.
         if count[a] > count[b]:
             continue
-        turn = _turn_deg(azimuth[a], azimuth[b])
+        turn = angle_between_deg(azimuth[a], azimuth[b])
         near = abs(insertion[a] - insertion[b]) <= config.merge_insertion_slices * width
         if turn <= config.merge_azimuth_deg and near and n >= config.merge_contact * count[a]:
             ra, rb = root(a), root(b)
@@ -415,8 +416,7 @@ def _leaves_off_stem(points: np.ndarray, organ: np.ndarray, graph: NeighbourGrap
         nearest = organ[leaf[index[:, 0]]]
         direction = {i: _leaf_azimuth_deg(points, organ, i, axis) for i in np.unique(nearest)}
         away = points[candidates, :2] - axis.at(points[candidates, 2])[:, :2]
-        turn = np.array([_turn_deg(float(np.degrees(np.arctan2(v[1], v[0]))), direction[i])
-                         for v, i in zip(away, nearest)])
+        turn = angle_between_deg(np.degrees(np.arctan2(away[:, 1], away[:, 0])), [direction[i] for i in nearest])
         claimed = dist[:, 0] <= config.edge_factor * scale * config.leaf_base_reach
         claimed &= turn <= config.claim_side_deg
         organ[candidates[claimed]] = nearest[claimed]
@@ -440,7 +440,7 @@ def _leaves_off_stem(points: np.ndarray, organ: np.ndarray, graph: NeighbourGrap
     touched, contacts = np.unique(touched[touched >= organs.FIRST_LEAF], return_counts=True)
     direction = _azimuth_deg(points[biggest], axis, float(points[biggest, 2].min()))
     same_side = [(n, i) for i, n in zip(touched.tolist(), contacts)
-                 if _turn_deg(direction, _leaf_azimuth_deg(points, organ, i, axis)) <= config.emerging_side_deg]
+                 if angle_between_deg(direction, _leaf_azimuth_deg(points, organ, i, axis)) <= config.emerging_side_deg]
     organ[biggest] = max(same_side)[1] if same_side else max(int(organ.max()), organs.STEM) + 1
     return organ
 
@@ -457,11 +457,6 @@ def _leaf_azimuth_deg(points: np.ndarray, organ: np.ndarray, leaf: int, axis: "S
     """``_azimuth_deg`` of organ ``leaf``, its insertion taken at its lowest point."""
     mask = organ == leaf
     return _azimuth_deg(points[mask], axis, float(points[mask, 2].min()))
-
-
-def _turn_deg(a: float, b: float) -> float:
-    """The angle [deg, 0-180] between two azimuths [deg]."""
-    return abs((a - b + 180.0) % 360.0 - 180.0)
 
 
 @dataclass(frozen=True)
