@@ -253,13 +253,16 @@ vec4d = wp.types.vector(length=4, dtype=wp.float64)
 
 
 @wp.func
-def sector_of(p: wp.vec3d, n_sectors: wp.int32, rho_min: wp.float64) -> wp.int32:
-    """Azimuth sector of p about the z axis (0..n_sectors-1), or n_sectors within rho_min of the axis."""
+def sector_of(p: wp.vec3d, n_sectors: wp.int32, rho_min: wp.float64, phase: wp.float64) -> wp.int32:
+    """Azimuth sector of p about the z axis (0..n_sectors-1; sector s starts at azimuth -pi + (s +
+    phase) 2 pi / n_sectors, ``phase`` in [0, 1)), or n_sectors within rho_min of the axis."""
     rho = wp.sqrt(p[0] * p[0] + p[1] * p[1])
     if rho < rho_min:
         return n_sectors
-    a = (wp.atan2(p[1], p[0]) + wp.float64(wp.pi)) / wp.float64(2.0 * wp.pi)
-    s = wp.int32(wp.floor(a * wp.float64(n_sectors)))
+    a = (wp.atan2(p[1], p[0]) + wp.float64(wp.pi)) / wp.float64(2.0 * wp.pi) * wp.float64(n_sectors) - phase
+    if a < wp.float64(0.0):
+        a += wp.float64(n_sectors)
+    s = wp.int32(wp.floor(a))
     return wp.clamp(s, 0, n_sectors - 1)
 
 
@@ -304,6 +307,7 @@ def growth_terms_kernel(
     target_gradient: wp.array(dtype=wp.vec3d),
     sector_z0: wp.array(dtype=wp.float64),
     n_sectors: wp.int32,
+    sector_phase: wp.float64,
     rho_min: wp.float64,
     near_distance: wp.float64,
     max_distance: wp.float64,
@@ -321,7 +325,8 @@ def growth_terms_kernel(
     Frame: the target plant's stem on the z axis. Source points ``p`` are already in the target
     frame. Besides the global update x_G = (alpha, beta, gamma, t) (module doc, r = (p - q) . n,
     J_G = [p x n, n]) every point at rho = |p_xy| >= rho_min moves in its own vertical half-plane
-    (rho, z) by a similarity of its sector s (azimuth bins about z):
+    (rho, z) by a similarity of its sector s (``n_sectors`` azimuth bins about z, the first starting
+    ``sector_phase`` bins past azimuth -pi):
         d rho = a rho - b (z - z0_s) + c,   d z = b rho + a (z - z0_s) + d,
     so J_S = [n_rho rho + n_z (z - z0_s), n_z rho - n_rho (z - z0_s), n_rho, n_z] with n_rho the
     normal's radial component. A leaf grows, unbends and droops inside the vertical plane through
@@ -344,7 +349,7 @@ def growth_terms_kernel(
     """
     i = wp.tid()
     p = source[i]
-    s = sector_of(p, n_sectors, rho_min)
+    s = sector_of(p, n_sectors, rho_min, sector_phase)
     out_sector[i] = s
     use_color = color_weight > wp.float64(0.0)
     if use_color:
@@ -477,7 +482,7 @@ def growth_terms(grid_id: int, wide_grid_id: int, near_distance: float, source: 
                  target_normals: "wp.array", sector_z0: np.ndarray, rho_min: float, max_distance: float,
                  kernel: str = "l2", kernel_k: float = 1.0, source_intensity: "wp.array | None" = None,
                  target_intensity: "wp.array | None" = None, target_gradient: "wp.array | None" = None,
-                 color_weight: float = 0.0, color_k: float = 1.0,
+                 color_weight: float = 0.0, color_k: float = 1.0, sector_phase: float = 0.0,
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """Per-sector rows ((S + 1, 67) float64), per-point geometric residuals (N,), photometric
     residuals (N,) or None when ``color_weight`` is 0, and sectors (N,) of :func:`growth_terms_kernel`."""
@@ -501,7 +506,7 @@ def growth_terms(grid_id: int, wide_grid_id: int, near_distance: float, source: 
                     source_intensity if use_color else empty_f, target_intensity if use_color else empty_f,
                     target_gradient if use_color else empty_v,
                     wp.array(np.asarray(sector_z0, dtype=np.float64), dtype=wp.float64, device=device),
-                    n_sectors, float(rho_min), float(min(near_distance, max_distance)), float(max_distance),
+                    n_sectors, float(sector_phase), float(rho_min), float(min(near_distance, max_distance)), float(max_distance),
                     ROBUST_KERNELS[kernel], float(kernel_k), float(color_weight), float(color_k)],
             outputs=[out, residual, color_residual, sector],
             device=device,

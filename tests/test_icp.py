@@ -168,29 +168,32 @@ def test_growth_terms_match_a_dense_reference_and_recover_a_rigid_motion():
     prepared = PreparedTarget(target)
     p = source.points @ T_true[:3, :3].T + T_true[:3, 3] + [0.003, -0.002, 0.001]
     z0 = np.linspace(-0.05, 0.05, 6)
-    rows, residual, _, sector = icp_kernels.growth_terms(prepared.grid_id(0.02), prepared.grid_id(0.06), 0.02,
-                                                      as_points(p), prepared.points,
-                                                      prepared.normals, z0, 0.1, 0.06, "l2")
-    A, b, count, _ = icp_kernels.growth_normal_equations(rows)
     d, j = cKDTree(target.points).query(p, distance_upper_bound=0.06)
     ok = np.isfinite(d)
     q, n, pp = target.points[j[ok]], target.normals[j[ok]], p[ok]
     r = np.einsum("ij,ij->i", pp - q, n)
     rho = np.hypot(pp[:, 0], pp[:, 1])
-    sec = np.clip(np.floor((np.arctan2(pp[:, 1], pp[:, 0]) + np.pi) / (2 * np.pi) * 6).astype(int), 0, 5)
-    sec[rho < 0.1] = 6
     n_rho = np.einsum("ij,ij->i", n[:, :2], pp[:, :2]) / rho
-    zz = pp[:, 2] - z0[np.minimum(sec, 5)]
-    J = np.zeros((len(pp), 30))
-    J[:, :6] = np.c_[np.cross(pp, n), n]
-    for s in range(6):
-        m = sec == s
-        J[m, 6 + 4 * s:10 + 4 * s] = np.c_[n_rho * rho + n[:, 2] * zz, n[:, 2] * rho - n_rho * zz, n_rho, n[:, 2]][m]
-    assert count == ok.sum()
-    np.testing.assert_array_equal(sector[ok], sec)
-    np.testing.assert_allclose(residual[ok], r, atol=1e-15)
-    np.testing.assert_allclose(A, J.T @ J, atol=1e-12)
-    np.testing.assert_allclose(b, J.T @ r, atol=1e-12)
+    for phase in (0.0, 0.37):  # the sectors' edges where they start, and moved by 0.37 of a sector
+        rows, residual, _, sector = icp_kernels.growth_terms(prepared.grid_id(0.02), prepared.grid_id(0.06), 0.02,
+                                                          as_points(p), prepared.points, prepared.normals, z0,
+                                                          0.1, 0.06, "l2", sector_phase=phase)
+        A, b, count, _ = icp_kernels.growth_normal_equations(rows)
+        sec = np.floor(np.mod(np.degrees(np.arctan2(pp[:, 1], pp[:, 0])) + 180.0 - 60.0 * phase, 360.0) / 60.0)
+        sec = np.clip(sec.astype(int), 0, 5)
+        sec[rho < 0.1] = 6
+        zz = pp[:, 2] - z0[np.minimum(sec, 5)]
+        J = np.zeros((len(pp), 30))
+        J[:, :6] = np.c_[np.cross(pp, n), n]
+        for s in range(6):
+            m = sec == s
+            J[m, 6 + 4 * s:10 + 4 * s] = np.c_[n_rho * rho + n[:, 2] * zz, n[:, 2] * rho - n_rho * zz, n_rho,
+                                               n[:, 2]][m]
+        assert count == ok.sum()
+        np.testing.assert_array_equal(sector[ok], sec)
+        np.testing.assert_allclose(residual[ok], r, atol=1e-15)
+        np.testing.assert_allclose(A, J.T @ J, atol=1e-12)
+        np.testing.assert_allclose(b, J.T @ r, atol=1e-12)
     # No growth: the rigid motion comes back up to what the sectors' in-plane freedom leaves
     # unobserved on a single wavy sheet (the displacement starts at 0.6 deg / 3.7 mm).
     init = make_transform(rot_z(0.01), [0.003, -0.002, 0.001]) @ T_true

@@ -7,6 +7,7 @@ and nothing here claims it). The other bounds sit at about twice what each test 
 beside it), on sparse 3000-point clouds.
 """
 
+import dataclasses
 import functools
 import json
 import subprocess
@@ -20,7 +21,7 @@ from growsplat.geometry import invert_transform, make_transform, rot_z, rotvec_t
 from growsplat.io.cloud_io import read_cloud, write_cloud_ply
 from growsplat.register.coarse import CoarseConfig
 from growsplat.register.frame import plant_frame, stem_frame_near
-from growsplat.register.pair import PairConfig, register_pair
+from growsplat.register.pair import PairChecks, PairConfig, register_pair
 from growsplat.register.sequence import register_sequence, write_transforms
 from growsplat.synthetic import (
     REALISM,
@@ -291,6 +292,21 @@ def test_yaw_search_is_exhaustive_about_the_axis(days):
     assert result.ok and rot < 0.5 and t < 0.001
 
 
+def test_an_answer_the_growth_sectors_edges_decide_is_refused(days):
+    # Run again from its answer with the growth sectors' edges moved by 1/4, 1/2 and 3/4 of a
+    # sector, the growth step turns this right answer by 0.15 deg (still sampled plants: at most
+    # 0.46 deg; the wrong trained answer the check is for: 7.2 deg, BENCHMARKS.md). Below that
+    # spread the limit refuses the same answer, by the check's name.
+    (older, _, _), (newer, _, _) = days[1], days[2]
+    result = register_pair(newer, older, CONFIG)
+    spread = result.checks["sector_spread"]
+    assert result.ok and 0.0 < spread["value"] < 0.5 * spread["limit"], spread
+    strict = dataclasses.replace(CONFIG, checks=PairChecks(max_sector_spread_deg=0.5 * spread["value"]))
+    refused = register_pair(newer, older, strict)
+    assert not refused.ok and "sector_spread" in refused.reason, refused.reason
+    np.testing.assert_array_equal(refused.T_target_source, result.T_target_source)
+
+
 @pytest.mark.parametrize("tilt_deg, lift_m, config", [
     (0.0, 0.0, CONFIG),
     (0.0, 0.004, PairConfig(level="frame")),
@@ -301,9 +317,10 @@ def test_answer_does_not_depend_on_where_the_source_stands(days, tilt_deg, lift_
     # Every step before the optimisation runs in the plants' own frames, so re-placing the source
     # by a motion its levelling leaves free (yaw and a shift across the axis on the conveyor; a
     # lift too when the height is free; a tilt too when no up hint is used) gives the same answer;
-    # the growth ICP's to the jitter of its last iterations (it ends at max_iteration, with steps of
-    # ~1e-4 rad as correspondences switch; its fittest start may differ by that: 0.0125 deg seen),
-    # the others' to rounding.
+    # the others' to rounding, the growth ICP's to how its path runs: its fittest start ends at
+    # max_iteration as correspondences switch, and a rounding-level difference in the start steers
+    # where (0.0125 deg seen with one install's numpy; 0.079 deg / 0.19 % of the height with numpy
+    # 2.4.6, the same start winning in both placements, 117 and 93 iterations).
     # Without an up hint days 1 -> 2 are refused (the stem fit takes a petiole: 169 deg off, fitness
     # 0.17), and a refusal's invariance says little: days 0 -> 1 register (1.95 deg / 1.98 %).
     pair = (days[0], days[1]) if config.coarse.up is None else (days[1], days[2])
@@ -314,7 +331,7 @@ def test_answer_does_not_depend_on_where_the_source_stands(days, tilt_deg, lift_
     moved = register_pair(newer.transformed(T_place), older, config)
     assert first.ok and moved.ok, (first.reason, moved.reason)
     rot, t = transform_error(moved.T_target_source @ T_place, first.T_target_source)
-    rot_tol_deg, t_tol = (2e-2, 1e-3) if config.fine == "growth" else (1e-5, 1e-5)
+    rot_tol_deg, t_tol = (0.15, 3e-3) if config.fine == "growth" else (1e-5, 1e-5)
     assert rot < rot_tol_deg and t < t_tol * height, (rot, t / height)
 
 

@@ -234,6 +234,7 @@ class GrowthModel:
     sectors: int = 12
     axis_radius: float = 0.0
     color_weight: float = 0.0
+    phase: float = 0.0
 
 
 # Tukey's parameter in units of the residuals' robust standard deviation (1.4826 MAD).
@@ -288,7 +289,7 @@ def growth_icp(source: Cloud, target: Cloud | PreparedTarget, init: np.ndarray, 
         extra = dict(color, color_k=color_scale) if color else {}
         return icp_kernels.growth_terms(*grid_ids, near, as_points(pts, prepared.device), prepared.points,
                                         prepared.normals, z0, model.axis_radius, max_distance, "tukey", scale,
-                                        **extra)
+                                        sector_phase=model.phase, **extra)
 
     rows, residual, color_residual, sector = evaluate(points, z0, scale, color_scale)
     # Each sector's similarity pivots at the median height of its points (conditioning only).

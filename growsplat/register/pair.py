@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from growsplat.cloud import Cloud
-from growsplat.geometry import angle_between_deg, invert_transform, make_transform, rot_z
+from growsplat.geometry import angle_between_deg, invert_transform, make_transform, rot_z, transform_error
 from growsplat.register.coarse import (
     CoarseConfig,
     coarse_register,
@@ -79,7 +79,9 @@ class PairChecks:
     hides the base) and whose tilt the fine step corrects. ``min_base_ratio``: the older leaf
     bases' fit at the answer over their best fit at any turn about the stem at least
     ``PairConfig.base_rival_deg`` away (:func:`leaf_base_fit`; below 1 another turn fits them
-    better: the phyllotaxis alias).
+    better: the phyllotaxis alias). ``max_sector_spread_deg``: how far the growth step's answer may
+    turn when it is solved again with the growth sectors' edges moved (:func:`sector_spread_deg`):
+    where the nuisance's placement decides the pose, the data do not.
     BENCHMARKS.md has the values these were set from (right and wrong answers on trained, sampled
     and real clouds).
     """
@@ -88,6 +90,7 @@ class PairChecks:
     max_shift: float = 0.05
     max_shift_files: float = 0.15
     min_base_ratio: float = 1.0
+    max_sector_spread_deg: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -121,6 +124,9 @@ class PairConfig:
     laser scan of 300k points then registers in seconds; the finest level's voxel is 1/200 of the
     plant, coarser than the downsampling); between files (levels "axis", "free", "auto") the stem
     fits that give the plant frames take at most ``frame_points``.
+    ``sector_phases``: on a rig the growth step is solved again from its answer with the sectors'
+    edges moved by 1/K, 2/K, ... of a sector (:func:`sector_spread_deg`, check
+    PairChecks.max_sector_spread_deg; 1: not checked).
     ``base_ring``: inner and outer radius about the stem [sizes] of the older points whose fit
     tells leaf bases apart (:func:`leaf_base_fit`; inside it the stem, round and the same at every
     turn), scored within ``base_distance`` sizes at every ``base_step_deg`` of turn.
@@ -137,6 +143,7 @@ class PairConfig:
     stem_radius: float = 1.0 / 25.0
     color_weight: float = 3.0
     fine_starts_deg: tuple[float, ...] = (0.0, -5.0, 5.0)
+    sector_phases: int = 4
     auto_max_deg: float = 40.0
     max_points: int = 40_000
     frame_points: int = 10_000
@@ -196,7 +203,11 @@ def register_in_frames(older: Cloud, newer: Cloud, frames: tuple[np.ndarray, np.
     dofs = ((2, 3, 4) if keep_height else (2, 3, 4, 5)) if rig else None
     fine = fine_register(older, newer, coarse.T_target_source, size, config, dofs, device)
     fine, bases = with_leaf_bases(older, newer, fine, size, config, dofs, device)
-    checks = pair_checks(coarse, fine.T_target_source, fine.fitness, size, config, rig=rig, bases=bases)
+    # Between files the step solves all six degrees of freedom and, run again, wanders 5-88 deg on
+    # the real maize pairs, right answers too: the spread is judged on a rig only.
+    spread = sector_spread_deg(older, newer, fine, size, config, dofs, device) if rig else None
+    checks = pair_checks(coarse, fine.T_target_source, fine.fitness, size, config, rig=rig, bases=bases,
+                         spread_deg=spread)
     return finished(fine, coarse, checks, C_o, C_n, path, start, config.coarse.distinct_deg)
 
 
@@ -323,6 +334,15 @@ def plant_frames(older: Cloud, newer: Cloud, config: PairConfig,
     return level, (C_o, C_n)
 
 
+def fine_levels(older: Cloud, newer: Cloud, size: float, config: PairConfig) -> tuple[list[ICPLevel], GrowthModel]:
+    """The fine step's levels (config.levels in cloud units) and growth nuisance (photometric term
+    when both clouds have colours)."""
+    criteria = ICPCriteria(config.max_iteration, max_step=config.step_tolerance * size, step_radius=size / 2)
+    coloured = older.colors is not None and newer.colors is not None
+    return ([ICPLevel(v * size, d * size, criteria) for v, d in config.levels],
+            GrowthModel(config.sectors, config.stem_radius * size, config.color_weight if coloured else 0.0))
+
+
 def fine_register(older: Cloud, newer: Cloud, T_coarse: np.ndarray, size: float, config: PairConfig,
                   upright_dofs: tuple[int, ...] | None, device: str) -> RegistrationResult:
     """The fine step from each start of ``config.fine_starts_deg``; the fittest result (plant frames).
@@ -331,12 +351,9 @@ def fine_register(older: Cloud, newer: Cloud, T_coarse: np.ndarray, size: float,
     if config.fine == "kiss":
         voxel, distance = config.levels[-1]
         return kiss_icp(older, newer, T_coarse, distance * size, voxel * size)
-    criteria = ICPCriteria(config.max_iteration, max_step=config.step_tolerance * size, step_radius=size / 2)
-    levels = [ICPLevel(v * size, d * size, criteria) for v, d in config.levels]
+    levels, growth = fine_levels(older, newer, size, config)
     method = "point_to_plane" if config.fine == "upright" else config.fine
     dofs = upright_dofs if config.fine in ("upright", "growth") else None
-    coloured = older.colors is not None and newer.colors is not None
-    growth = GrowthModel(config.sectors, config.stem_radius * size, config.color_weight if coloured else 0.0)
     base = T_coarse[:3, 3]  # where the coarse answer puts the older stem base
     scaled = level_clouds(older, newer, levels, device)
     best = None
@@ -349,12 +366,32 @@ def fine_register(older: Cloud, newer: Cloud, T_coarse: np.ndarray, size: float,
     return best
 
 
+def sector_spread_deg(older: Cloud, newer: Cloud, fine: RegistrationResult, size: float, config: PairConfig,
+                      dofs: tuple[int, ...] | None, device: str) -> float | None:
+    """How far [deg] the growth step's answer ``fine`` turns when the step is run again from it with
+    the growth sectors' edges moved by 1/K, 2/K, ... of a sector (K = ``config.sector_phases``):
+    the largest rotation between ``fine`` and those answers (None for other fine methods)."""
+    if config.fine != "growth" or config.sector_phases < 2:
+        return None
+    levels, growth = fine_levels(older, newer, size, config)
+    scaled = level_clouds(older, newer, levels, device)
+    turns = [transform_error(multiscale_icp(older, newer, fine.T_target_source, levels, method="growth",
+                                            kernel=config.kernel, device=device, dofs=dofs, scaled=scaled,
+                                            growth=dataclasses.replace(growth, phase=j / config.sector_phases))
+                             .T_target_source, fine.T_target_source)[0]
+             for j in range(1, config.sector_phases)]
+    return float(max(turns))
+
+
 def pair_checks(coarse: RegistrationResult, T_fine: np.ndarray, fitness: float, size: float,
-                config: PairConfig, rig: bool, base: bool = True, bases: LeafBaseFit | None = None) -> dict[str, dict]:
+                config: PairConfig, rig: bool, base: bool = True, bases: LeafBaseFit | None = None,
+                spread_deg: float | None = None) -> dict[str, dict]:
     """{check: {value, limit, ok}} of a result in the plant frames (both stem bases at the origin,
     stems along z; ``base`` False: centroids at the origin, no stems, so no "base_offset");
     ``rig``: the clouds come from one rig (PairChecks.max_shift); ``bases``: the answer's leaf-base
-    fit ("leaf_bases", PairChecks.min_base_ratio), None: not judged.
+    fit ("leaf_bases", PairChecks.min_base_ratio), None: not judged; ``spread_deg``: the answer's
+    turn with the growth sectors moved ("sector_spread", PairChecks.max_sector_spread_deg), None:
+    not judged.
 
     "coverage": the coarse winner's coverage of the older plant, at least coarse.coverage_needed;
     "temporal_bound": the winner keeps the tilt and the shift within CoarseConfig's bounds.
@@ -373,6 +410,8 @@ def pair_checks(coarse: RegistrationResult, T_fine: np.ndarray, fitness: float, 
         values["base_offset"] = (np.linalg.norm(T_fine[:2, 3]) / size, limit)
     if bases is not None:
         values["leaf_bases"] = (bases.ratio, checks.min_base_ratio, bases.ratio >= checks.min_base_ratio)
+    if spread_deg is not None:
+        values["sector_spread"] = (spread_deg, checks.max_sector_spread_deg)
     out = {}
     for name, (value, bound, *ok) in values.items():
         out[name] = {"value": float(value), "limit": float(bound), "ok": bool(ok[0] if ok else value <= bound)}
