@@ -90,7 +90,7 @@ class PairChecks:
     max_shift: float = 0.05
     max_shift_files: float = 0.15
     min_base_ratio: float = 1.0
-    max_sector_spread_deg: float = 2.0
+    max_sector_spread_deg: float = 3.0
 
 
 @dataclass(frozen=True)
