@@ -62,6 +62,7 @@ from growsplat.register.methods import FINE_METHODS, LEVELLING
 from growsplat.register.result import RegistrationResult
 
 
+LevelClouds = list[tuple[Cloud, PreparedTarget]]  # each fine level's (source, target), fine.level_clouds
 MIN_RING_POINTS = 30  # fewer older points about the stem than this: no leaf bases to judge by
 
 
@@ -201,11 +202,15 @@ def register_in_frames(older: Cloud, newer: Cloud, frames: tuple[np.ndarray, np.
     # without growth: up to 4.8 deg), so the fine step solves the tilt too (BENCHMARKS.md).
     rig = path in ("conveyor", "frame")
     dofs = ((2, 3, 4) if keep_height else (2, 3, 4, 5)) if rig else None
-    fine = fine_register(older, newer, coarse.T_target_source, size, config, dofs, device)
-    fine, bases = with_leaf_bases(older, newer, fine, size, config, dofs, device)
+    # Every run of the fine step below (its starts, a rival turn's, the moved sectors') shares one
+    # set of level clouds.
+    levels, _ = fine_levels(older, newer, size, config)
+    scaled = None if config.fine == "kiss" else level_clouds(older, newer, levels, device)
+    fine = fine_register(older, newer, coarse.T_target_source, size, config, dofs, device, scaled)
+    fine, bases = with_leaf_bases(older, newer, fine, size, config, dofs, device, scaled)
     # Between files the step solves all six degrees of freedom and, run again, wanders 5-88 deg on
     # the real maize pairs, right answers too: the spread is judged on a rig only.
-    spread = sector_spread_deg(older, newer, fine, size, config, dofs, device) if rig else None
+    spread = sector_spread_deg(older, newer, fine, size, config, dofs, device, scaled) if rig else None
     checks = pair_checks(coarse, fine.T_target_source, fine.fitness, size, config, rig=rig, bases=bases,
                          spread_deg=spread)
     return finished(fine, coarse, checks, C_o, C_n, path, start, config.coarse.distinct_deg)
@@ -242,7 +247,8 @@ def leaf_base_fit(ring: Cloud, target: PreparedTarget, T: np.ndarray, size: floa
 
 
 def with_leaf_bases(older: Cloud, newer: Cloud, fine: RegistrationResult, size: float, config: PairConfig,
-                    dofs: tuple[int, ...] | None, device: str) -> tuple[RegistrationResult, LeafBaseFit | None]:
+                    dofs: tuple[int, ...] | None, device: str,
+                    scaled: LevelClouds | None = None) -> tuple[RegistrationResult, LeafBaseFit | None]:
     """The fine answer, or the fine step from its best rival turn when that fits the older leaf
     bases better (the phyllotaxis alias, module docstring); with the kept answer's LeafBaseFit
     (None when the ring holds too few points to judge: a plant without leaves yet)."""
@@ -256,7 +262,7 @@ def with_leaf_bases(older: Cloud, newer: Cloud, fine: RegistrationResult, size: 
     fit = leaf_base_fit(ring, target, fine.T_target_source, size, config)
     if fit.ratio < config.checks.min_base_ratio:
         turn = make_transform(rot_z(np.radians(fit.rival_deg)), np.zeros(3))
-        other = fine_register(older, newer, turn @ fine.T_target_source, size, config, dofs, device)
+        other = fine_register(older, newer, turn @ fine.T_target_source, size, config, dofs, device, scaled)
         other_fit = leaf_base_fit(ring, target, other.T_target_source, size, config)
         if other_fit.score > fit.score:
             fine, fit = other, other_fit
@@ -344,10 +350,12 @@ def fine_levels(older: Cloud, newer: Cloud, size: float, config: PairConfig) -> 
 
 
 def fine_register(older: Cloud, newer: Cloud, T_coarse: np.ndarray, size: float, config: PairConfig,
-                  upright_dofs: tuple[int, ...] | None, device: str) -> RegistrationResult:
+                  upright_dofs: tuple[int, ...] | None, device: str,
+                  scaled: LevelClouds | None = None) -> RegistrationResult:
     """The fine step from each start of ``config.fine_starts_deg``; the fittest result (plant frames).
 
-    ``upright_dofs``: the motion entries the "upright" and "growth" steps solve (None: all six)."""
+    ``upright_dofs``: the motion entries the "upright" and "growth" steps solve (None: all six);
+    ``scaled``: the levels' clouds (fine.level_clouds of these two clouds), made here when None."""
     if config.fine == "kiss":
         voxel, distance = config.levels[-1]
         return kiss_icp(older, newer, T_coarse, distance * size, voxel * size)
@@ -355,7 +363,8 @@ def fine_register(older: Cloud, newer: Cloud, T_coarse: np.ndarray, size: float,
     method = "point_to_plane" if config.fine == "upright" else config.fine
     dofs = upright_dofs if config.fine in ("upright", "growth") else None
     base = T_coarse[:3, 3]  # where the coarse answer puts the older stem base
-    scaled = level_clouds(older, newer, levels, device)
+    if scaled is None:
+        scaled = level_clouds(older, newer, levels, device)
     best = None
     for yaw in config.fine_starts_deg:
         turn = make_transform(rot_z(np.radians(yaw)), base - rot_z(np.radians(yaw)) @ base)
@@ -367,14 +376,14 @@ def fine_register(older: Cloud, newer: Cloud, T_coarse: np.ndarray, size: float,
 
 
 def sector_spread_deg(older: Cloud, newer: Cloud, fine: RegistrationResult, size: float, config: PairConfig,
-                      dofs: tuple[int, ...] | None, device: str) -> float | None:
+                      dofs: tuple[int, ...] | None, device: str, scaled: LevelClouds) -> float | None:
     """How far [deg] the growth step's answer ``fine`` turns when the step is run again from it with
     the growth sectors' edges moved by 1/K, 2/K, ... of a sector (K = ``config.sector_phases``):
-    the largest rotation between ``fine`` and those answers (None for other fine methods)."""
+    the largest rotation between ``fine`` and those answers (None for other fine methods).
+    ``scaled``: the levels' clouds, as :func:`fine_register` takes them."""
     if config.fine != "growth" or config.sector_phases < 2:
         return None
     levels, growth = fine_levels(older, newer, size, config)
-    scaled = level_clouds(older, newer, levels, device)
     turns = [transform_error(multiscale_icp(older, newer, fine.T_target_source, levels, method="growth",
                                             kernel=config.kernel, device=device, dofs=dofs, scaled=scaled,
                                             growth=dataclasses.replace(growth, phase=j / config.sector_phases))
