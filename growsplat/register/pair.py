@@ -71,7 +71,9 @@ class PairChecks:
     """What a registration must satisfy to be ``ok``; lengths are fractions of the plant size.
 
     ``min_fitness``: fraction of the older plant with a partner in the newer one within the finest
-    level's distance (0 is no registration). ``max_shift`` bounds two distances on a rig (levels
+    level's distance (0 is no registration) on a rig, where the older plant is nearly all inside the
+    newer one; ``min_fitness_files`` the same for files from unrelated captures, whose partial views
+    share less. ``max_shift`` bounds two distances on a rig (levels
     "conveyor" and "frame", the stem base seen by every camera): how far the fine step may move the
     older stem base from where the coarse answer put it (further, it followed growth instead of the
     plant), and how far across the newer stem the moved older stem base may land (the pot stands
@@ -87,7 +89,8 @@ class PairChecks:
     and real clouds).
     """
 
-    min_fitness: float = 0.3
+    min_fitness: float = 0.7
+    min_fitness_files: float = 0.3
     max_shift: float = 0.05
     max_shift_files: float = 0.15
     min_base_ratio: float = 1.0
@@ -409,10 +412,11 @@ def pair_checks(coarse: RegistrationResult, T_fine: np.ndarray, fitness: float, 
     score = coarse.candidates[0]["score"]
     needed = coverage_needed(score, runner_up_score(coarse.candidates, config.coarse.distinct_deg), config.coarse)
     limit = checks.max_shift if rig else checks.max_shift_files
+    least = checks.min_fitness if rig else checks.min_fitness_files
     values = {
         "coverage": (score, needed, score >= needed),
         "temporal_bound": (float(coarse.candidates[0]["allowed"]), 1.0, coarse.candidates[0]["allowed"]),
-        "fitness": (fitness, checks.min_fitness, fitness >= checks.min_fitness),
+        "fitness": (fitness, least, fitness >= least),
         "fine_shift": (np.linalg.norm(T_fine[:3, 3] - coarse.T_target_source[:3, 3]) / size, limit),
     }
     if base:
