@@ -21,7 +21,8 @@ from growsplat.geometry import invert_transform, make_transform, rot_z, rotvec_t
 from growsplat.io.cloud_io import read_cloud, write_cloud_ply
 from growsplat.register.coarse import CoarseConfig
 from growsplat.register.frame import plant_frame, stem_frame_near
-from growsplat.register.pair import PairChecks, PairConfig, register_pair
+from growsplat.register.pair import PairChecks, PairConfig, pair_checks, register_pair
+from growsplat.register.result import RegistrationResult
 from growsplat.register.sequence import register_sequence, write_transforms
 from growsplat.synthetic import (
     REALISM,
@@ -290,6 +291,16 @@ def test_yaw_search_is_exhaustive_about_the_axis(days):
     result = register_pair(cloud.transformed(T), cloud, CONFIG)
     rot, t = transform_error(result.T_target_source, invert_transform(T))
     assert result.ok and rot < 0.5 and t < 0.001
+
+
+def test_a_rig_needs_more_of_the_older_plant_matched_than_files_do():
+    # On a rig the older plant lies nearly all inside the newer one (right answers' fitness 0.75 and
+    # up, BENCHMARKS.md); between files partial views share less (right real maize pairs 0.44-0.80).
+    coarse = RegistrationResult(np.eye(4), 1.0, 0.0, candidates=[{"score": 0.9, "allowed": True, "T": np.eye(4).tolist()}])
+    for fitness, rig, ok in ((0.5, True, False), (0.75, True, True), (0.5, False, True), (0.25, False, False)):
+        fit = pair_checks(coarse, np.eye(4), fitness, 0.1, CONFIG, rig=rig)["fitness"]
+        assert fit["ok"] is ok and fit["value"] == fitness, (fitness, rig, fit)
+        assert fit["limit"] == (CONFIG.checks.min_fitness if rig else CONFIG.checks.min_fitness_files)
 
 
 def test_an_answer_the_growth_sectors_edges_decide_is_refused(days):
