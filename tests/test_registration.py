@@ -305,16 +305,20 @@ def test_a_rig_needs_more_of_the_older_plant_matched_than_files_do():
 
 def test_an_answer_the_growth_sectors_edges_decide_is_refused(days):
     # Run again from its answer with the growth sectors' edges moved by 1/4, 1/2 and 3/4 of a
-    # sector, the growth step turns this right answer by 0.15 deg (still sampled plants: at most
-    # 0.46 deg; the wrong trained answer the check is for: 7.2 deg, BENCHMARKS.md). Below that
-    # spread the limit refuses the same answer, by the check's name.
+    # sector, the growth step turns this right answer by 0.15 deg and carries the older centroid
+    # by a few thousandths of the plant (still sampled plants: at most 0.46 deg and 0.0029 sizes;
+    # the wrong trained answers the checks are for: 7.2 deg, and 0.013-0.014 sizes with the turn
+    # within 1.6 deg, BENCHMARKS.md). Below that spread the limits refuse the same answer, by the
+    # checks' names.
     (older, _, _), (newer, _, _) = days[1], days[2]
     result = register_pair(newer, older, CONFIG)
-    spread = result.checks["sector_spread"]
-    assert result.ok and 0.0 < spread["value"] < 0.5 * spread["limit"], spread
-    strict = dataclasses.replace(CONFIG, checks=PairChecks(max_sector_spread_deg=0.5 * spread["value"]))
+    turn, shift = result.checks["sector_spread"], result.checks["sector_shift"]
+    assert result.ok and 0.0 < turn["value"] < 0.5 * turn["limit"], turn
+    assert 0.0 < shift["value"] < 0.5 * shift["limit"], shift
+    strict = dataclasses.replace(CONFIG, checks=PairChecks(max_sector_spread_deg=0.5 * turn["value"],
+                                                           max_sector_shift=0.5 * shift["value"]))
     refused = register_pair(newer, older, strict)
-    assert not refused.ok and "sector_spread" in refused.reason, refused.reason
+    assert not refused.ok and "sector_spread" in refused.reason and "sector_shift" in refused.reason, refused.reason
     np.testing.assert_array_equal(refused.T_target_source, result.T_target_source)
 
 

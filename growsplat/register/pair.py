@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from growsplat.cloud import Cloud
-from growsplat.geometry import angle_between_deg, invert_transform, make_transform, rot_z, transform_error
+from growsplat.geometry import angle_between_deg, invert_transform, make_transform, rot_z, transform_error, transform_points
 from growsplat.register.coarse import (
     CoarseConfig,
     coarse_register,
@@ -83,8 +83,10 @@ class PairChecks:
     bases' fit at the answer over their best fit at any turn about the stem at least
     ``PairConfig.base_rival_deg`` away (:func:`leaf_base_fit`; below 1 another turn fits them
     better: the phyllotaxis alias). ``max_sector_spread_deg``: how far the growth step's answer may
-    turn when it is solved again with the growth sectors' edges moved (:func:`sector_spread_deg`):
-    where the nuisance's placement decides the pose, the data do not.
+    turn when it is solved again with the growth sectors' edges moved (:func:`sector_spread`):
+    where the nuisance's placement decides the pose, the data do not; ``max_sector_shift`` the
+    same for how far those answers carry the older plant's centroid [sizes] (a shift the
+    nuisance's radial offsets can mimic moves with the sectors' edges while the turn stays).
     BENCHMARKS.md has the values these were set from (right and wrong answers on trained, sampled
     and real clouds).
     """
@@ -95,6 +97,7 @@ class PairChecks:
     max_shift_files: float = 0.15
     min_base_ratio: float = 1.0
     max_sector_spread_deg: float = 3.0
+    max_sector_shift: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -129,8 +132,8 @@ class PairConfig:
     plant, coarser than the downsampling); between files (levels "axis", "free", "auto") the stem
     fits that give the plant frames take at most ``frame_points``.
     ``sector_phases``: on a rig the growth step is solved again from its answer with the sectors'
-    edges moved by 1/K, 2/K, ... of a sector (:func:`sector_spread_deg`, check
-    PairChecks.max_sector_spread_deg; 1: not checked).
+    edges moved by 1/K, 2/K, ... of a sector (:func:`sector_spread`, checks
+    PairChecks.max_sector_spread_deg and max_sector_shift; 1: not checked).
     ``base_ring``: inner and outer radius about the stem [sizes] of the older points whose fit
     tells leaf bases apart (:func:`leaf_base_fit`; inside it the stem, round and the same at every
     turn), scored within ``base_distance`` sizes at every ``base_step_deg`` of turn.
@@ -213,9 +216,9 @@ def register_in_frames(older: Cloud, newer: Cloud, frames: tuple[np.ndarray, np.
     fine, bases = with_leaf_bases(older, newer, fine, size, config, dofs, device, scaled)
     # Between files the step solves all six degrees of freedom and, run again, wanders 5-88 deg on
     # the real maize pairs, right answers too: the spread is judged on a rig only.
-    spread = sector_spread_deg(older, newer, fine, size, config, dofs, device, scaled) if rig else None
+    spread = sector_spread(older, newer, fine, size, config, dofs, device, scaled) if rig else None
     checks = pair_checks(coarse, fine.T_target_source, fine.fitness, size, config, rig=rig, bases=bases,
-                         spread_deg=spread)
+                         spread=spread)
     return finished(fine, coarse, checks, C_o, C_n, path, start, config.coarse.distinct_deg)
 
 
@@ -378,32 +381,46 @@ def fine_register(older: Cloud, newer: Cloud, T_coarse: np.ndarray, size: float,
     return best
 
 
-def sector_spread_deg(older: Cloud, newer: Cloud, fine: RegistrationResult, size: float, config: PairConfig,
-                      dofs: tuple[int, ...] | None, device: str, scaled: LevelClouds) -> float | None:
-    """How far [deg] the growth step's answer ``fine`` turns when the step is run again from it with
-    the growth sectors' edges moved by 1/K, 2/K, ... of a sector (K = ``config.sector_phases``):
-    the largest rotation between ``fine`` and those answers (None for other fine methods).
+@dataclass(frozen=True)
+class SectorSpread:
+    """How far the growth step's answer moves when solved again with the sectors' edges moved:
+    the largest turn [deg] and the largest move of the older plant's centroid [sizes]."""
+
+    turn_deg: float
+    shift: float
+
+
+def sector_spread(older: Cloud, newer: Cloud, fine: RegistrationResult, size: float, config: PairConfig,
+                  dofs: tuple[int, ...] | None, device: str, scaled: LevelClouds) -> SectorSpread | None:
+    """The growth step run again from its answer ``fine`` with the growth sectors' edges moved by
+    1/K, 2/K, ... of a sector (K = ``config.sector_phases``): the largest rotation between ``fine``
+    and those answers, and the largest distance between where they and ``fine`` put the older
+    cloud's centroid (plant frames, over ``size``); None for other fine methods.
     ``scaled``: the levels' clouds, as :func:`fine_register` takes them."""
     if config.fine != "growth" or config.sector_phases < 2:
         return None
     levels, growth = fine_levels(older, newer, size, config)
-    turns = [transform_error(multiscale_icp(older, newer, fine.T_target_source, levels, method="growth",
-                                            kernel=config.kernel, device=device, dofs=dofs, scaled=scaled,
-                                            growth=dataclasses.replace(growth, phase=j / config.sector_phases))
-                             .T_target_source, fine.T_target_source)[0]
-             for j in range(1, config.sector_phases)]
-    return float(max(turns))
+    centroid = older.points.mean(axis=0)
+    at = transform_points(fine.T_target_source, centroid[None])[0]
+    turns, shifts = [], []
+    for j in range(1, config.sector_phases):
+        T = multiscale_icp(older, newer, fine.T_target_source, levels, method="growth", kernel=config.kernel,
+                           device=device, dofs=dofs, scaled=scaled,
+                           growth=dataclasses.replace(growth, phase=j / config.sector_phases)).T_target_source
+        turns.append(transform_error(T, fine.T_target_source)[0])
+        shifts.append(np.linalg.norm(transform_points(T, centroid[None])[0] - at) / size)
+    return SectorSpread(float(max(turns)), float(max(shifts)))
 
 
 def pair_checks(coarse: RegistrationResult, T_fine: np.ndarray, fitness: float, size: float,
                 config: PairConfig, rig: bool, base: bool = True, bases: LeafBaseFit | None = None,
-                spread_deg: float | None = None) -> dict[str, dict]:
+                spread: SectorSpread | None = None) -> dict[str, dict]:
     """{check: {value, limit, ok}} of a result in the plant frames (both stem bases at the origin,
     stems along z; ``base`` False: centroids at the origin, no stems, so no "base_offset");
     ``rig``: the clouds come from one rig (PairChecks.max_shift); ``bases``: the answer's leaf-base
-    fit ("leaf_bases", PairChecks.min_base_ratio), None: not judged; ``spread_deg``: the answer's
-    turn with the growth sectors moved ("sector_spread", PairChecks.max_sector_spread_deg), None:
-    not judged.
+    fit ("leaf_bases", PairChecks.min_base_ratio), None: not judged; ``spread``: how far the answer
+    moves with the growth sectors moved ("sector_spread", PairChecks.max_sector_spread_deg, and
+    "sector_shift", PairChecks.max_sector_shift), None: not judged.
 
     "coverage": the coarse winner's coverage of the older plant, at least coarse.coverage_needed;
     "temporal_bound": the winner keeps the tilt and the shift within CoarseConfig's bounds.
@@ -423,8 +440,9 @@ def pair_checks(coarse: RegistrationResult, T_fine: np.ndarray, fitness: float, 
         values["base_offset"] = (np.linalg.norm(T_fine[:2, 3]) / size, limit)
     if bases is not None:
         values["leaf_bases"] = (bases.ratio, checks.min_base_ratio, bases.ratio >= checks.min_base_ratio)
-    if spread_deg is not None:
-        values["sector_spread"] = (spread_deg, checks.max_sector_spread_deg)
+    if spread is not None:
+        values["sector_spread"] = (spread.turn_deg, checks.max_sector_spread_deg)
+        values["sector_shift"] = (spread.shift, checks.max_sector_shift)
     out = {}
     for name, (value, bound, *ok) in values.items():
         out[name] = {"value": float(value), "limit": float(bound), "ok": bool(ok[0] if ok else value <= bound)}
