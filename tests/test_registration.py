@@ -307,9 +307,9 @@ def test_an_answer_the_growth_sectors_edges_decide_is_refused(days):
     # Run again from its answer with the growth sectors' edges moved by 1/4, 1/2 and 3/4 of a
     # sector, the growth step turns this right answer by 0.15 deg and carries the older centroid
     # by a few thousandths of the plant (still sampled plants: at most 0.46 deg and 0.0029 sizes;
-    # the wrong trained answers the checks are for: 7.2 deg, and 0.013-0.014 sizes with the turn
-    # within 1.6 deg, BENCHMARKS.md). Below that spread the limits refuse the same answer, by the
-    # checks' names.
+    # the wrong trained answers the checks are for: 7.2 deg, and 0.013-0.014 sizes at turns of
+    # 1.6-2.5 deg, under the turn's limit, BENCHMARKS.md). Below that spread the limits refuse the
+    # same answer, by the checks' names.
     (older, _, _), (newer, _, _) = days[1], days[2]
     result = register_pair(newer, older, CONFIG)
     turn, shift = result.checks["sector_spread"], result.checks["sector_shift"]

@@ -29,7 +29,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from growsplat.cloud import Cloud
-from growsplat.geometry import angle_between_deg, invert_transform, make_transform, rot_z, transform_error, transform_points
+from growsplat.geometry import (
+    angle_between_deg,
+    invert_transform,
+    make_transform,
+    rot_z,
+    transform_error,
+    transform_points,
+)
 from growsplat.register.coarse import (
     CoarseConfig,
     coarse_register,
