@@ -284,10 +284,12 @@ def test_real_maize_against_the_hand_measurements(shared_data):
     traits = measure_plant(transform_points(invert_transform(T), data[:, :3])).traits
     hand_cm2 = {1: 54.85, 2: 123.25, 3: 146.2, 4: 83.77, 5: 16.43}  # means of the three repeats
     total = sum(hand_cm2.values())
-    # Measured: 414 cm^2 (-2.5 %); the issue's target is 15 %. Leaf 5 (16 cm^2, rolled in the whorl
-    # against leaf 4's base) is not separated: 4 of 5 leaves (target: exact, not met).
+    # Measured: 415.6 cm^2 (-2.1 %); the issue's target is 15 %. Leaf 5 (16 cm^2, rolled in the whorl
+    # against leaf 4's base) is found by its tip above leaf 4's insertion (3.5 cm^2 of it).
     assert abs(1e4 * traits.total_leaf_area_m2 / total - 1) < 0.15
-    assert traits.leaf_count in (4, 5)
+    assert traits.leaf_count == 5
+    # The whorl leaf is the highest and, as by hand, the smallest.
+    assert traits.leaves[-1].area_m2 == min(leaf.area_m2 for leaf in traits.leaves)
     areas = sorted(1e4 * leaf.area_m2 for leaf in traits.leaves)[-3:]
     for got, hand in zip(areas, sorted(hand_cm2.values())[-3:]):
         assert abs(got / hand - 1) < 0.2

@@ -56,9 +56,13 @@ class SegmentConfig:
     source_radius_factor: float = 3.0
     # Above the last branching, the youngest leaf starts where the trunk stands off the stem's
     # surface (its radius in the top slices) by this many point scales; a trunk that stays on the
-    # axis for ``whorl_slices`` is a leaf rolled along it.
+    # axis for ``whorl_slices`` is a leaf rolled along it. No stem shows above a maize plant's top
+    # leaf: what goes on is the whorl, the youngest leaf rolled up, and on corn_plant01 2023-02-28
+    # (6.8 mm point scale) it shows for 2 slices only (4 took it for the stem's top). On 300
+    # generator days a trunk of 2-3 slices above the last branching always turned off the axis
+    # (the generator's stem ends at the youngest leaf's insertion), so it is read there as before.
     off_axis_factor: float = 2.0
-    whorl_slices: int = 4
+    whorl_slices: int = 2
     # Step 6: leaves whose directions from the stem differ by at most ``merge_azimuth_deg``, whose
     # insertions lie within ``merge_insertion_slices`` slices, and where ``merge_contact`` of the
     # smaller one's points have a graph neighbour in the other, are one leaf. The pieces seen on
