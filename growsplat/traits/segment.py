@@ -18,7 +18,8 @@ the skeleton a botanist would draw:
    ``split_fraction`` of that leaf's depth is a second leaf that shared its base; smaller branches
    belong to the organ they grow from (bumps, holes, torn edges). Stem points off the stem's
    surface are the bases of the leaves beside them or, at the stem's top, a leaf too young to
-   have left the stem's slices (``_leaves_off_stem``).
+   have left the stem's slices (``_leaves_off_stem``; leaf points near the top on the far side of
+   their own leaf are judged with them, ``_far_side_near_top``).
 6. Two leaves that leave the stem at one place in one direction and lie against each other are
    one leaf the slices cut in two (a base that hugs the stem for a slice, a young blade's two
    edges): they are joined.
@@ -76,7 +77,8 @@ class SegmentConfig:
     stem_surface_factor: float = 1.0
     surface_margin_factor: float = 1.0
     # A leaf base claims off-surface stem points this many graph edges from the leaf and within
-    # ``claim_side_deg`` of its direction around the stem (beyond it lies a young leaf beside it).
+    # ``claim_side_deg`` of its direction around the stem (beyond it lies a young leaf beside it);
+    # a leaf's own points near the stem's top farther round than that are judged again (step 5).
     leaf_base_reach: float = 2.0
     claim_side_deg: float = 90.0
     # A leaf just emerging from the stem's top slices (segmentation step 5's bump): it must reach
@@ -317,7 +319,15 @@ def segment_organs(points: np.ndarray, config: SegmentConfig = SegmentConfig(), 
     organ = np.where(cluster >= 0, cluster_organ[np.maximum(cluster, 0)], organs.UNASSIGNED).astype(np.int32)
     stem_points = np.flatnonzero(organ == organs.STEM)
     top_z = float(points[stem_points, 2].max()) if len(stem_points) else 0.0
+    # A young leaf inserted at the stem's top beside an older leaf can fall into that leaf's
+    # slices; the leaves' points near the top on the far side of their own leaf are judged with
+    # the stem's (the emerging-leaf test) and given back where no leaf takes them.
+    owner = organ.copy()
+    far = _far_side_near_top(points, organ, axis, top_z, width, list(leaf_clusters), config)
+    organ[far] = organs.STEM
     organ = _leaves_off_stem(points, organ, graph, axis, top_z, scale, width, config, device)
+    back = far[organ[far] == organs.STEM]
+    organ[back] = owner[back]
     emerging = int(organ.max())
     if emerging >= organs.FIRST_LEAF and emerging not in leaf_attachment:
         leaf_clusters[emerging] = []
@@ -382,6 +392,24 @@ def _join_split_leaves(points: np.ndarray, organ: np.ndarray, graph: NeighbourGr
     for i in ids:
         clusters.setdefault(number[root(i)], []).extend(leaf_clusters.get(i, []))
     return organ, clusters, {number[r]: leaf_attachment[r] for r in number}
+
+
+def _far_side_near_top(points: np.ndarray, organ: np.ndarray, axis: "StemAxis", top_z: float, width: float,
+                       leaves: list[int], config: SegmentConfig) -> np.ndarray:
+    """Indices of leaf points within ``emerging_slices`` slices of the stem's top height ``top_z``
+    [m] that lie more than ``claim_side_deg`` around the stem from their own leaf's direction
+    (``_leaf_azimuth_deg``): no part of that leaf, but possibly a younger one beside its base."""
+    band = np.abs(points[:, 2] - top_z) <= config.emerging_slices * width
+    far = []
+    for leaf in leaves:
+        near_top = np.flatnonzero((organ == leaf) & band)
+        if not len(near_top):
+            continue
+        away = points[near_top, :2] - axis.at(points[near_top, 2])[:, :2]
+        turn = angle_between_deg(np.degrees(np.arctan2(away[:, 1], away[:, 0])),
+                                 _leaf_azimuth_deg(points, organ, leaf, axis))
+        far.append(near_top[turn > config.claim_side_deg])
+    return np.concatenate(far) if far else np.zeros(0, dtype=np.int64)
 
 
 def _leaves_off_stem(points: np.ndarray, organ: np.ndarray, graph: NeighbourGraph, axis: "StemAxis", top_z: float,
