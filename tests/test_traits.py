@@ -265,6 +265,21 @@ def test_a_leaf_cut_in_two_is_joined_again(cut):
     assert attachment == seg.leaf_attachment
 
 
+def test_a_young_leaf_inside_an_older_leafs_slices_is_its_own_leaf():
+    # Seed 8 day 14's youngest leaf (24 mm) leaves the stem's top 133 deg round it from leaf 7,
+    # inserted 15 mm lower, and its points fell into leaf 7's slices (46 of 47 before
+    # segment._far_side_near_top).
+    pts, _, truth_organ, truth = day_cloud(8, 14)
+    result = measure_plant(pts, TraitsConfig())
+    assert result.traits.leaf_count == truth["leaf_count"] == 8
+    youngest = truth_organ == 8
+    ids, counts = np.unique(result.organ[youngest], return_counts=True)
+    own = int(ids[np.argmax(counts)])
+    assert own not in (organs.STEM, organs.UNASSIGNED)
+    assert counts.max() > 0.5 * youngest.sum()
+    assert np.count_nonzero(result.organ == own) < 3 * youngest.sum()
+
+
 def test_traits_are_invariant_to_the_point_order():
     pts, _, _, _ = day_cloud(23, 6, 8000)
     order = np.random.default_rng(0).permutation(len(pts))
