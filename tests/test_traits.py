@@ -174,7 +174,7 @@ def test_segmentation_and_traits_against_the_generator(seed, day):
     pts, _, truth_organ, truth = day_cloud(seed, day)
     result = measure_plant(pts, TraitsConfig())
     traits = result.traits
-    # Measured on seeds 0-19 (BENCHMARKS.md): leaf count exact on 94 % of days, never too many.
+    # Measured on seeds 0-19 (BENCHMARKS.md): leaf count exact on 95 % of days, never too many.
     assert truth["leaf_count"] - 1 <= traits.leaf_count <= truth["leaf_count"]
     # Measured on these two: +0.10 and -0.26 %; seeds 0-19: 98 % of days within 1 %.
     assert abs(traits.plant_height_m / truth["plant_height_m"] - 1) < 0.01
