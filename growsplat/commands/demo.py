@@ -116,6 +116,9 @@ def compare_with_truth(plant: Path, run_dir: Path, records, interpolation: bool 
                                   "rigid_pct": 100 * rigid / height})
         print(f"  {r.growth_from} -> {r.date}: mean end-point error {grown * 1e3:.2f} mm "
               f"({100 * grown / height:.2f}% of the plant height; the rigid pose alone {rigid * 1e3:.2f} mm)")
+    if not figures["growth"]:
+        print("  none to score: the generator's flows join consecutive captures, and no two consecutive days "
+              "were both registered")
     if interpolation:
         interpolation_check(run_dir, records, truth, GrowthParams(seed=SEED))
     print("\ntraits vs the synthetic ground truth:")
