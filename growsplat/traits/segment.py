@@ -405,9 +405,7 @@ def _far_side_near_top(points: np.ndarray, organ: np.ndarray, axis: "StemAxis", 
         near_top = np.flatnonzero((organ == leaf) & band)
         if not len(near_top):
             continue
-        away = points[near_top, :2] - axis.at(points[near_top, 2])[:, :2]
-        turn = angle_between_deg(np.degrees(np.arctan2(away[:, 1], away[:, 0])),
-                                 _leaf_azimuth_deg(points, organ, leaf, axis))
+        turn = angle_between_deg(_around_deg(points[near_top], axis), _leaf_azimuth_deg(points, organ, leaf, axis))
         far.append(near_top[turn > config.claim_side_deg])
     return np.concatenate(far) if far else np.zeros(0, dtype=np.int64)
 
@@ -447,8 +445,7 @@ def _leaves_off_stem(points: np.ndarray, organ: np.ndarray, graph: NeighbourGrap
         index, dist = knn(points[leaf], 1, queries=points[candidates], device=device)
         nearest = organ[leaf[index[:, 0]]]
         direction = {i: _leaf_azimuth_deg(points, organ, i, axis) for i in np.unique(nearest)}
-        away = points[candidates, :2] - axis.at(points[candidates, 2])[:, :2]
-        turn = angle_between_deg(np.degrees(np.arctan2(away[:, 1], away[:, 0])), [direction[i] for i in nearest])
+        turn = angle_between_deg(_around_deg(points[candidates], axis), [direction[i] for i in nearest])
         claimed = dist[:, 0] <= config.edge_factor * scale * config.leaf_base_reach
         claimed &= turn <= config.claim_side_deg
         organ[candidates[claimed]] = nearest[claimed]
@@ -475,6 +472,12 @@ def _leaves_off_stem(points: np.ndarray, organ: np.ndarray, graph: NeighbourGrap
                  if angle_between_deg(direction, _leaf_azimuth_deg(points, organ, i, axis)) <= config.emerging_side_deg]
     organ[biggest] = max(same_side)[1] if same_side else max(int(organ.max()), organs.STEM) + 1
     return organ
+
+
+def _around_deg(points: np.ndarray, axis: "StemAxis") -> np.ndarray:
+    """Azimuth [deg] of each point (M, 3) around the stem, seen from the axis at its own height."""
+    away = points[:, :2] - axis.at(points[:, 2])[:, :2]
+    return np.degrees(np.arctan2(away[:, 1], away[:, 0]))
 
 
 def _azimuth_deg(points: np.ndarray, axis: "StemAxis", insertion_z: float) -> float:
