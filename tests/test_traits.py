@@ -280,6 +280,36 @@ def test_a_young_leaf_inside_an_older_leafs_slices_is_its_own_leaf():
     assert np.count_nonzero(result.organ == own) < 3 * youngest.sum()
 
 
+@pytest.mark.parametrize("seed,day", [(26, 8), (28, 4)])
+def test_a_leaf_fragment_at_the_base_leaves_the_stem_diameter_alone(seed, day):
+    """A short piece lying on the ground beside the stem's foot (seen on real maize plant04
+    2023-02-15) falls into the stem's lowest slices; the base ring is measured without it (it made
+    these days' base 2.2x and 2.8x too wide before)."""
+    pts, _, _, truth = day_cloud(seed, day)
+    rng = np.random.default_rng(seed)
+    diameter = truth["stem"]["base_diameter_m"]
+    t = rng.random(40)
+    fragment = np.c_[diameter / 2 + 0.02 * t, rng.uniform(-0.003, 0.003, 40), 0.004 * t] + rng.normal(0, 5e-4, (40, 3))
+    traits = measure_plant(np.r_[pts, fragment], TraitsConfig()).traits
+    # Measured: within 5 % (without the piece: within 3 %).
+    assert abs(traits.stem.base_diameter_m / diameter - 1) < 0.1
+    assert traits.leaf_count == truth["leaf_count"]
+
+
+@pytest.mark.parametrize("offset_m", [-0.03, 0.02])
+def test_heights_are_from_the_stems_foot_when_the_frames_origin_misses_it(offset_m):
+    """A frame whose origin lies centimetres off the stem's foot along the axis (real maize
+    corn_plant01 2023-02-23's fit: 7.5 cm above it) measures from the foot: the height and each
+    leaf's insertion as in the true frame (measured there: -0.26 % and within 1 cm)."""
+    pts, _, _, truth = day_cloud(22, 11)
+    result = measure_plant(pts + [0.0, 0.0, offset_m], TraitsConfig())
+    assert result.foot_z_m == pytest.approx(offset_m, abs=0.003)
+    assert abs(result.traits.plant_height_m / truth["plant_height_m"] - 1) < 0.01
+    got = sorted(leaf.insertion_height_m for leaf in result.traits.leaves)
+    want = sorted(leaf["insertion_height_m"] for leaf in truth["leaves"])
+    assert len(got) == len(want) and np.max(np.abs(np.subtract(got, want))) < 0.01
+
+
 def test_traits_are_invariant_to_the_point_order():
     pts, _, _, _ = day_cloud(23, 6, 8000)
     order = np.random.default_rng(0).permutation(len(pts))
@@ -308,6 +338,31 @@ def test_real_maize_against_the_hand_measurements(shared_data):
     areas = sorted(1e4 * leaf.area_m2 for leaf in traits.leaves)[-3:]
     for got, hand in zip(areas, sorted(hand_cm2.values())[-3:]):
         assert abs(got / hand - 1) < 0.2
+
+
+@pytest.mark.parametrize("name", ["corn_plant01/2023-02-15", "corn_plant01/2023-02-23", "corn_plants_04_12/plant04_2023-02-15",
+                                  "corn_plants_04_12/plant04_2023-02-23", "corn_plants_04_12/plant12_2023-02-15",
+                                  "corn_plants_04_12/plant12_2023-02-23"])
+def test_every_real_maize_capture_has_a_stem_and_leaves(shared_data, name):
+    """shared/'s other maize captures, without labels: each is a plant (stem and leaves) with a
+    stem as wide as a maize seedling's, and its height is the file's own vertical extent (these
+    captures stand upright in z, the lowest point a stem's foot or a leaf tip beside it):
+    measured within 2.5 %. Refused before: the young plant04 and plant12 of 2023-02-15 (a leaf
+    piece at the foot widened the stem to 77 mm; a stem fit on a leaf put the base 5 cm up), and
+    with the hint's own stem pass the 2023-02-23 plant measured 28 % short from a base fitted 7.5 cm
+    above the stem's foot."""
+    from growsplat.cloud import Cloud
+    from growsplat.commands.traits import plant_frame_of
+    from growsplat.geometry import invert_transform, transform_points
+
+    points = np.loadtxt(shared_data / f"{name}.xyzrgb")[:, :3]
+    T = plant_frame_of(Cloud(points), (0.0, 0.0, 1.0))
+    traits = measure_plant(transform_points(invert_transform(T), points)).traits
+    assert traits.leaf_count >= 2
+    # Measured 3.8 mm (plant01 2023-02-15, 1.4 mm sampling) to 17.5 mm.
+    assert 0.003 < traits.stem.base_diameter_m < 0.025
+    extent = np.ptp(points[:, 2])
+    assert abs(traits.plant_height_m / extent - 1) < 0.05
 
 
 def test_traits_cli_writes_json_and_labels_in_input_order(tmp_path, capsys):

@@ -53,7 +53,7 @@ def plant_frame_of(cloud, up, device: str = "cpu") -> np.ndarray:
 
 def run(args) -> int:
     from growsplat.cloud import Cloud, EmptyCloudError
-    from growsplat.geometry import invert_transform, transform_points
+    from growsplat.geometry import invert_transform, make_transform, transform_points
     from growsplat.io.atomic import write_json
     from growsplat.io.cloud_io import CloudFileError, read_cloud, write_labelled_cloud_ply
     from growsplat.traits import NotAPlantError, TraitsConfig, measure_plant
@@ -84,6 +84,7 @@ def run(args) -> int:
     except (EmptyCloudError, NotAPlantError) as error:
         print(f"{error} ({args.cloud})", file=sys.stderr)
         return 2
+    T_cloud_plant = T_cloud_plant @ make_transform(np.eye(3), [0.0, 0.0, result.foot_z_m])
     out = result.traits.to_json() | {"plant_frame": {
         "T_cloud_plant": T_cloud_plant.tolist(),
         "note": "maps the plant frame (metres; origin at the stem base, z along the stem) into the file's "

@@ -58,19 +58,29 @@ class TraitsConfig:
     # A stem wider than this fraction of its length is not one (a leaf or a blob found from below);
     # the synthetic seedlings' stems are at most 0.25, a maize stem under 0.15.
     max_stem_aspect: float = 0.4
+    # Heights are measured from the stem's foot (the 1st percentile of the stem samples' z) when it
+    # lies farther than this fraction of the plant's size (the 1..99 % diagonal) from the frame's
+    # z = 0: a frame whose fitted base missed the stem's lower part (real maize corn_plant01
+    # 2023-02-23: 7.5 cm, 17 % of its size). Generator days and the other real captures: within
+    # 1 %; trained splat clouds in their true plant frame: up to 3.2 mm (3 %), the cloud standing
+    # a pixel above the surface, which is no frame's error.
+    max_foot_offset: float = 0.05
 
 
 @dataclass(frozen=True, eq=False)
 class PlantOrgans:
     """The traits, the organ id of every input point (N,) (organs.UNASSIGNED where none), the
     indices of the input points that were not isolated (``kept``), the evened-out samples of
-    those that were segmented and measured (``samples`` (M, 3) [m]) and their segmentation."""
+    those that were segmented and measured (``samples`` (M, 3) [m]) and their segmentation; the
+    samples, segmentation and heights are in the input frame moved up by ``foot_z_m`` [m] (the
+    stem's foot, when the frame's origin missed it; else 0)."""
 
     traits: PlantTraits
     organ: np.ndarray
     segmentation: Segmentation
     kept: np.ndarray
     samples: np.ndarray
+    foot_z_m: float = 0.0
 
 
 def measure_plant(points: np.ndarray, config: TraitsConfig = TraitsConfig(), device: str = "cpu") -> PlantOrgans:
@@ -91,6 +101,14 @@ def measure_plant(points: np.ndarray, config: TraitsConfig = TraitsConfig(), dev
     if not seg.stem_clusters:
         raise NotAPlantError("traits: no stem found (no connected surface rises from the lowest points); "
                              "is this a plant cloud, and is --up its growth direction?")
+    foot = float(np.percentile(samples[seg.organ == organs.STEM, 2], 1))
+    size = float(np.linalg.norm(np.percentile(samples, 99, axis=0) - np.percentile(samples, 1, axis=0)))
+    if abs(foot) <= config.max_foot_offset * size:
+        foot = 0.0
+    else:
+        # The segmentation does not depend on where z = 0 lies; only the heights do.
+        samples = samples - [0.0, 0.0, foot]
+        seg = segment_organs(samples, config.segment, device)
     traits = plant_traits(samples, seg, device, config.edge_extension_m)
     stem = traits.stem
     if stem.base_diameter_m > config.max_stem_aspect * stem.length_m:
@@ -99,9 +117,9 @@ def measure_plant(points: np.ndarray, config: TraitsConfig = TraitsConfig(), dev
             f"{stem.length_m:.3g} m of length (a stem is under {config.max_stem_aspect:g} times as wide as long); "
             "a single leaf, a blob, or a cloud whose --up is not its growth direction?")
     organ = np.full(len(points), organs.UNASSIGNED, dtype=np.int32)
-    nearest, _ = knn(samples, 1, queries=points[kept], device=device)
+    nearest, _ = knn(samples, 1, queries=points[kept] - [0.0, 0.0, foot], device=device)
     organ[kept] = seg.organ[nearest[:, 0]]
-    return PlantOrgans(traits, organ, seg, kept, samples)
+    return PlantOrgans(traits, organ, seg, kept, samples, foot)
 
 
 def even_samples(points: np.ndarray, config: TraitsConfig, device: str = "cpu") -> np.ndarray:

@@ -43,6 +43,10 @@ MIDRIB_SLICES = 5
 # The blade starts where the leaf is this wide, as a fraction of its widest (organs: leaf area is
 # the blade's; a blade tapering to its base loses under 1 % of its area below it).
 PETIOLE_WIDTH_FRACTION = 0.25
+# The stem's base ring: points of its lowest slices within this many times their median distance
+# from the axis. A stem's own points lie within ~1.5x of it (noise on a ring); real maize
+# plant04 2023-02-15 has a leaf fragment at its base reaching 7x, which made the ring 77 mm wide.
+BASE_RING_SPREAD = 3.0
 
 
 @dataclass(frozen=True)
@@ -196,14 +200,17 @@ def leaf_traits(points: np.ndarray, seg: Segmentation, leaf: int, edge_m: float 
 def stem_traits(points: np.ndarray, seg: Segmentation, edge_m: float = 0.0) -> StemTraits:
     """Stem length along its fitted axis (segment.StemAxis, robust to the slices where leaves join)
     from the base to the stem's highest point, and base diameter from a circle fit across the axis
-    to the stem points of the lowest slices."""
+    to the stem points of the lowest slices within BASE_RING_SPREAD x their median distance from
+    the axis (a leaf fragment lying on the ground at the base is no part of the stem's girth)."""
     if not seg.stem_clusters or seg.axis is None:
         return StemTraits(0.0, 0.0)
     stem = seg.organ == organs.STEM
     top = float(points[stem, 2].max()) + edge_m
     length = _polyline_length(seg.axis.at(np.linspace(seg.base[2], top, 200)))
-    low = stem & (seg.slice_index >= 1) & (seg.slice_index <= 3)
-    return StemTraits(length, 2.0 * (circle_radius(points[low, :2]) + edge_m) if low.sum() >= 5 else 0.0)
+    low = points[stem & (seg.slice_index >= 1) & (seg.slice_index <= 3)]
+    offset = seg.axis.offset(low)
+    low = low[offset <= BASE_RING_SPREAD * np.median(offset)] if len(low) else low
+    return StemTraits(length, 2.0 * (circle_radius(low[:, :2]) + edge_m) if len(low) >= 5 else 0.0)
 
 
 def circle_radius(xy: np.ndarray) -> float:
