@@ -40,14 +40,25 @@ def add_parser(subparsers) -> None:
 def plant_frame_of(cloud, up, device: str = "cpu") -> np.ndarray:
     """T_cloud_plant (4 x 4): the plant frame (origin at the stem base, z along the stem) of a cloud;
     with ``up`` the stem near that direction, without it the best stem along any principal axis
-    (which a leaf hanging straight down can win: the real maize plant's does)."""
-    from growsplat.register.frame import plant_frame, stem_frame_near
+    (which a leaf hanging straight down can win: the real maize plant's does).
+
+    With ``up``, when no fit near it tracks a real stem (frame.GOOD_STEM_SCORE), the one pass along
+    ``up`` itself competes: a sparse seedling's fits drift onto a leaf (real maize plant12
+    2023-02-15, 634 points: 0.21 for a fit 16 deg off that put the base on a leaf 5 cm up, 0.22 for
+    the pass at the stem). Registration keeps stem_frame_near's answer, which moves with the cloud;
+    a measurement of one file needs no such equivariance.
+    """
+    from growsplat.register.frame import GOOD_STEM_SCORE, plant_frame, stem_frame_near
     from growsplat.register.pair import PairConfig, downsampled
 
     # The stem fit as registration does it: on at most PairConfig.max_points (a laser scan's
     # 340 000 points took minutes, and the fit needs no more).
     cloud = downsampled(cloud, PairConfig().max_points)
-    frame = stem_frame_near(cloud, up, device=device) if up is not None else plant_frame(cloud, None, device)
+    if up is None:
+        return plant_frame(cloud, None, device).T_cloud_plant()
+    frame = stem_frame_near(cloud, up, device=device)
+    if frame.score < GOOD_STEM_SCORE:
+        frame = max(frame, plant_frame(cloud, up, device), key=lambda f: f.score)
     return frame.T_cloud_plant()
 
 

@@ -189,8 +189,8 @@ def stem_frame_near(cloud: Cloud, up, max_deg: float = 40.0, device: str = "cpu"
     ``up``) starts a stem fit that is re-run along its own result until it settles (a fixed point of
     :func:`stem_axis`) or NEAR_HINT_REFINE_STEPS runs. Of the axes within ``max_deg`` of ``up``, the
     one nearest ``up`` among those scoring at least ``GOOD_STEM_SCORE`` wins, averaged with the
-    good fits within SAME_STEM_DEG of it; without a good one, the best-scoring one, :func:`plant_frame`'s
-    pass along the hint included (nearest-angle ties between poor fits would flip with the hint). The candidates move with the cloud, so a few
+    good fits within SAME_STEM_DEG of it; without a good one, the best-scoring one (nearest-angle
+    ties between poor fits would flip with the hint). The candidates move with the cloud, so a few
     degrees of tilt or a wrong hint change the answer only when they change that choice: on the
     real maize captures (stems leaning 4-28 deg from the hint) the frame is the same to
     floating-point precision under re-placements with up to 5 deg of tilt, where the single pass of
@@ -212,11 +212,7 @@ def stem_frame_near(cloud: Cloud, up, max_deg: float = 40.0, device: str = "cpu"
         return plant_frame(cloud, up, device)
     good = [c for c in candidates if c[1].score >= GOOD_STEM_SCORE]
     if not good:
-        # A sparse seedling's stem can lose to every start's drift towards a leaf: the hint's own
-        # pass competes too (real maize plant12 2023-02-15, 634 points: 0.22 at the stem against
-        # 0.21 for a fit 16 deg off that put the base on a leaf).
-        hinted = plant_frame(cloud, up, device)
-        return max([c[1] for c in candidates] + [hinted], key=lambda f: f.score)
+        return max(candidates, key=lambda c: c[1].score)[1]
     nearest = min(good, key=lambda c: c[0])[1]
     # Which of one stem's oscillating fits is nearest the hint flips with a degree of tilt; their
     # mean does not (the same fits start from the cube directions near the stem whatever the tilt).
