@@ -201,7 +201,11 @@ def stem_traits(points: np.ndarray, seg: Segmentation, edge_m: float = 0.0) -> S
     """Stem length along its fitted axis (segment.StemAxis, robust to the slices where leaves join)
     from the base to the stem's highest point, and base diameter from a circle fit across the axis
     to the stem points of the lowest slices within BASE_RING_SPREAD x their median distance from
-    the axis (a leaf fragment lying on the ground at the base is no part of the stem's girth)."""
+    the axis (a leaf fragment lying on the ground at the base is no part of the stem's girth).
+    ``edge_m`` lengthens the stem only: a splat cloud's centres on a stem a few pixels wide lie on
+    its surface, not short of its silhouette (8 trained days at 640 x 512 px, 600 steps: median
+    distance from the axis 1.0-1.2 x the true radius; BENCHMARKS.md), so its diameter gets nothing
+    back."""
     if not seg.stem_clusters or seg.axis is None:
         return StemTraits(0.0, 0.0)
     stem = seg.organ == organs.STEM
@@ -210,7 +214,7 @@ def stem_traits(points: np.ndarray, seg: Segmentation, edge_m: float = 0.0) -> S
     low = points[stem & (seg.slice_index >= 1) & (seg.slice_index <= 3)]
     offset = seg.axis.offset(low)
     low = low[offset <= BASE_RING_SPREAD * np.median(offset)] if len(low) else low
-    return StemTraits(length, 2.0 * (circle_radius(low[:, :2]) + edge_m) if len(low) >= 5 else 0.0)
+    return StemTraits(length, 2.0 * circle_radius(low[:, :2]) if len(low) >= 5 else 0.0)
 
 
 def circle_radius(xy: np.ndarray) -> float:
@@ -292,7 +296,7 @@ def plant_traits(points: np.ndarray, seg: Segmentation, device: str = "cpu", edg
 
     ``edge_m`` [m]: how far the surface runs on past the outermost points at every edge; 0 for
     samples of the surface. A splat cloud's centres stop short of each silhouette edge by about a
-    pixel's footprint (traits.EDGE_PX); leaf widths, areas and lengths, the stem's diameter and the
+    pixel's footprint (traits.EDGE_PX); leaf widths, areas and lengths, the stem's length and the
     plant's height get it back (on 24 trained days at 640 x 512 px the height came out 1.3 % low
     without and 0.9 % high with it, BENCHMARKS.md).
     """
