@@ -62,7 +62,7 @@ class TraitsConfig:
     # lies farther than this fraction of the plant's size (the 1..99 % diagonal) from the frame's
     # z = 0: a frame whose fitted base missed the stem's lower part (real maize corn_plant01
     # 2023-02-23: 7.5 cm, 17 % of its size). Generator days and the other real captures: within
-    # 1 %; trained splat clouds in their true plant frame: up to 3.2 mm (3 %), the cloud standing
+    # 2 %; trained splat clouds in their true plant frame: up to 3.2 mm (3 %), the cloud standing
     # a pixel above the surface, which is no frame's error.
     max_foot_offset: float = 0.05
 
