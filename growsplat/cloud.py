@@ -7,6 +7,12 @@ from dataclasses import dataclass
 import numpy as np
 
 
+def plant_size(points: np.ndarray) -> float:
+    """The plant size that scales lengths: the diagonal of the points' (N, 3) 1..99 % extent, in
+    their unit (stray points do not move it)."""
+    return float(np.linalg.norm(np.percentile(points, 99, axis=0) - np.percentile(points, 1, axis=0)))
+
+
 class EmptyCloudError(ValueError):
     """A cloud that an operation needs points from has none."""
 

@@ -103,9 +103,8 @@ def check_options(args) -> None:
 
 def read_clouds(args):
     """SOURCE and TARGET as read, and scaled to metres; InputError for what the solve cannot take."""
-    from growsplat.cloud import Cloud
+    from growsplat.cloud import Cloud, plant_size
     from growsplat.io.cloud_io import CloudFileError, read_cloud
-    from growsplat.register.coarse import coarse_size
 
     scale = UNIT_SCALE[args.unit]
     read, metres = [], []
@@ -117,14 +116,14 @@ def read_clouds(args):
         if len(cloud) < MIN_POINTS:
             raise InputError(f"{path}: {len(cloud)} points, needs at least {MIN_POINTS}")
         points = cloud.points * scale
-        size = float(np.linalg.norm(np.percentile(points, 99, axis=0) - np.percentile(points, 1, axis=0)))
+        size = plant_size(points)
         if size > MAX_PLANT_SIZE_M:
             hint = ("more than a plant in metres; if the files are in millimetres, pass --unit mm"
                     if args.unit == "m" else f"more than {MAX_PLANT_SIZE_M:g} m, too large for a plant")
             raise InputError(f"{path} spans {size / scale:.3g} {args.unit}, {hint}")
         read.append(cloud)
         metres.append(Cloud(points, cloud.colors))
-    sizes = [coarse_size(c) for c in metres]
+    sizes = [plant_size(c.points) for c in metres]
     if max(sizes) > MAX_SIZE_RATIO * min(sizes):
         raise InputError(f"{args.source} spans {sizes[0] / scale:.3g} {args.unit} and {args.target} "
                          f"{sizes[1] / scale:.3g} {args.unit}, {max(sizes) / min(sizes):.0f}x apart: give both "

@@ -63,7 +63,7 @@ def plant_frame_of(cloud, up, device: str = "cpu") -> np.ndarray:
 
 
 def run(args) -> int:
-    from growsplat.cloud import Cloud, EmptyCloudError
+    from growsplat.cloud import Cloud, EmptyCloudError, plant_size
     from growsplat.geometry import invert_transform, make_transform, transform_points
     from growsplat.io.atomic import write_json
     from growsplat.io.cloud_io import CloudFileError, read_cloud, write_labelled_cloud_ply
@@ -84,7 +84,7 @@ def run(args) -> int:
               file=sys.stderr)
         return 1
     points = cloud.points * UNIT_SCALE[args.unit]
-    size = float(np.linalg.norm(np.percentile(points, 99, axis=0) - np.percentile(points, 1, axis=0)))
+    size = plant_size(points)
     if size > MAX_PLANT_SIZE_M:
         print(f"traits: {args.cloud} spans {size:.3g} {args.unit}, more than a plant in metres; if the file "
               f"is in millimetres, pass --unit mm", file=sys.stderr)

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from growsplat.cloud import Cloud
+from growsplat.cloud import Cloud, plant_size
 from growsplat.geometry import invert_transform, make_transform, rot_z, rotation_angle_deg, rotation_to_z
 from growsplat.register.fine import ICPCriteria, PreparedTarget, icp_batch, with_normals
 from growsplat.register.frame import PlantFrame, plant_frame, principal_axes
@@ -173,9 +173,8 @@ def coverage_needed(score: float, runner_up: float, config: CoarseConfig) -> flo
 
 
 def coarse_size(cloud: Cloud) -> float:
-    """The plant size that scales every length (1..99 % extent diagonal of the points)."""
-    lo, hi = np.percentile(cloud.points, 1, axis=0), np.percentile(cloud.points, 99, axis=0)
-    return float(np.linalg.norm(hi - lo))
+    """The plant size that scales every length (cloud.plant_size of its points)."""
+    return plant_size(cloud.points)
 
 
 def refine_coarsely(moving: Cloud, target: PreparedTarget, poses: np.ndarray, size: float, config: CoarseConfig,

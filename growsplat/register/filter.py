@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from growsplat.cloud import Cloud
+from growsplat.cloud import Cloud, plant_size
 from growsplat.geometry import quat_to_rotmat
 from growsplat.register.knn import remove_outliers
 from growsplat.splats import Splats, sh_dc_to_rgb
@@ -50,8 +50,7 @@ def splats_to_cloud(splats: Splats, config: SplatFilter = SplatFilter(), device:
     n = len(s)
     means = s.means.numpy()
     finite = np.isfinite(means).all(axis=1) & np.isfinite(s.log_scales.numpy()).all(axis=1)
-    lo, hi = np.percentile(means[finite], 1, axis=0), np.percentile(means[finite], 99, axis=0)
-    size = float(np.linalg.norm(hi - lo)) if finite.any() else 0.0
+    size = plant_size(means[finite]) if finite.any() else 0.0
     qnorm = s.quats.norm(dim=1).numpy()
     scales = np.exp(np.clip(s.log_scales.numpy(), -80.0, 80.0))
     ordered = np.sort(scales, axis=1)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from growsplat import organs
-from growsplat.cloud import Cloud, EmptyCloudError
+from growsplat.cloud import Cloud, EmptyCloudError, plant_size
 from growsplat.register.knn import isolated, knn, voxel_downsample
 from growsplat.traits.measure import LeafTraits, PlantTraits, StemTraits, plant_traits
 from growsplat.traits.segment import SegmentConfig, Segmentation, point_scale, segment_organs
@@ -102,8 +102,7 @@ def measure_plant(points: np.ndarray, config: TraitsConfig = TraitsConfig(), dev
         raise NotAPlantError("traits: no stem found (no connected surface rises from the lowest points); "
                              "is this a plant cloud, and is --up its growth direction?")
     foot = float(np.percentile(samples[seg.organ == organs.STEM, 2], 1))
-    size = float(np.linalg.norm(np.percentile(samples, 99, axis=0) - np.percentile(samples, 1, axis=0)))
-    if abs(foot) <= config.max_foot_offset * size:
+    if abs(foot) <= config.max_foot_offset * plant_size(samples):
         foot = 0.0
     else:
         # The segmentation does not depend on where z = 0 lies; only the heights do.

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from growsplat import organs
+from growsplat.cloud import plant_size
 from growsplat.geometry import angle_between_deg
 from growsplat.register.knn import knn
 from growsplat.traits.graph import NeighbourGraph, components, geodesic_distance, neighbour_graph
@@ -200,7 +201,7 @@ def segment_organs(points: np.ndarray, config: SegmentConfig = SegmentConfig(), 
     n = len(points)
     scale = point_scale(points, device)
     graph = neighbour_graph(points, config.k, config.edge_factor, config.max_edge_factor * scale, device)
-    size = float(np.linalg.norm(np.percentile(points, 99, axis=0) - np.percentile(points, 1, axis=0)))
+    size = plant_size(points)
     sources = base_sources(points, config.base_radius * size, config.source_radius_factor * scale)
     g = geodesic_distance(graph, sources)
     g, bridge_from = _bridge_gaps(points, graph, g, config.max_gap_factor * size, device)

@@ -29,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from growsplat import organs
+from growsplat.cloud import plant_size
 from growsplat.register.knn import knn
 
 MIN_OVERLAP = 0.3
@@ -40,7 +41,7 @@ def tracking_radius(points: np.ndarray) -> float:
     (module doc)."""
     if len(points) == 0:
         return 0.0
-    return RADIUS_FRACTION * float(np.linalg.norm(np.percentile(points, 99, axis=0) - np.percentile(points, 1, axis=0)))
+    return RADIUS_FRACTION * plant_size(points)
 
 
 def leaf_overlaps(prev_points: np.ndarray, prev_organ: np.ndarray, points: np.ndarray, organ: np.ndarray,
